@@ -1,0 +1,108 @@
+"""The ECU's pure step: one period's measurements in, a brake request out.
+
+Feedback (observer or reference speed) -> slip target -> sliding controller -> mode
+logic. The modes are a production ABS's: PASSIVE (no braking demand: the driver's
+demand passes), ABS_ACTIVE (the controller modulates below the driver's demand), and
+FALLBACK (the measurements cannot be trusted: the ECU stops modulating and passes the
+driver's demand, i.e. conventional braking). The I/O shell decides FALLBACK from
+timeouts and rejected frames; this core takes it as an input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any, NamedTuple
+
+from .observer import Estimate, Observer
+from .sliding_controller import ControllerState, SlidingController
+
+
+class EcuMode(IntEnum):
+    PASSIVE = 0
+    ABS_ACTIVE = 1
+    FALLBACK = 2
+
+
+@dataclass(frozen=True, slots=True)
+class SlipSchedule:
+    """Desired slip lambda_d as steps: ``steps[i] = (from time [s], slip)``."""
+
+    steps: tuple[tuple[float, float], ...]
+
+    def at(self, t_s: float) -> float:
+        lam = self.steps[0][1]
+        for start, value in self.steps:
+            if t_s >= start:
+                lam = value
+        return lam
+
+
+@dataclass(frozen=True, slots=True)
+class EcuParams:
+    period_s: float
+    r_w: float  # to turn the reference speed [m/s] into x1 [rad/s]
+    target: SlipSchedule
+    activation_demand_nm: float = 10.0  # the driver brakes: ABS may modulate
+    # Below this speed a production ABS hands braking back to the driver (slip loses meaning
+    # towards standstill, and the discrete loop meets the stiff low-speed slip dynamics).
+    min_active_speed_mps: float = 1.0
+
+
+class EcuInput(NamedTuple):
+    """One period's measurements: wheel speed y [rad/s], whether the sensor vouches for it,
+    the driver's brake demand [N m], the reference ground speed [m/s] (state feedback only),
+    and whether the shell has put the ECU in fallback."""
+
+    omega_w_radps: float
+    sensor_ok: bool
+    brake_demand_nm: float
+    v_ref_mps: float | None = None
+    fallback: bool = False
+
+
+class EcuState(NamedTuple):
+    k: int  # periods handled; t = k * period
+    controller: ControllerState
+    observer: Any
+    applied_nm: float  # the request sent last period: the torque the observer assumes
+
+
+class EcuOutput(NamedTuple):
+    brake_torque_nm: float
+    mode: EcuMode
+    estimate: Estimate
+    slip_est: float
+    slip_target: float
+    s: float
+    k_gain: float
+    saturated: bool
+
+
+class EcuCore:
+    """Observer + controller + modes; ``step`` is pure."""
+
+    def __init__(self, params: EcuParams, controller: SlidingController, observer: Observer):
+        self.p = params
+        self.controller = controller
+        self.observer = observer
+
+    def initial(self, y0: float, x1_0: float, applied_nm: float = 0.0) -> EcuState:
+        return EcuState(0, ControllerState(), self.observer.initial(y0, x1_0), applied_nm)
+
+    def step(self, st: EcuState, inp: EcuInput) -> tuple[EcuState, EcuOutput]:
+        p = self.p
+        t = st.k * p.period_s
+        x1_ref = inp.v_ref_mps / p.r_w if inp.v_ref_mps is not None else None
+        obs, est = self.observer.step(st.observer, inp.omega_w_radps, -st.applied_nm, x1_ref)
+        lam_d = p.target.at(t)
+        demand = inp.brake_demand_nm if inp.brake_demand_nm > 0.0 else 0.0
+        ctrl, out = self.controller.step(st.controller, est.x1, est.x2, lam_d, 0.0, demand)
+        if inp.fallback or not inp.sensor_ok:
+            mode, torque, ctrl = EcuMode.FALLBACK, demand, st.controller
+        elif demand < p.activation_demand_nm or est.x1 * p.r_w < p.min_active_speed_mps:
+            mode, torque, ctrl = EcuMode.PASSIVE, demand, ControllerState()
+        else:
+            mode, torque = EcuMode.ABS_ACTIVE, out.brake_torque_nm
+        new = EcuState(st.k + 1, ctrl, obs, torque)
+        return new, EcuOutput(torque, mode, est, out.slip, lam_d, out.s, out.k, out.saturated)

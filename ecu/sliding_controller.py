@@ -1,0 +1,166 @@
+"""Sliding-mode wheel-slip controller, braking case (Sec. III, eqs. 14-25; App. A).
+
+Slip dynamics (14)-(15): d lambda/dt = f + b u with
+    f = ((1 + lambda) f1(x1) - f2(x2) - [b2N + (1 + lambda) b1N] mu(lambda)) / x1,  b = b3 / x1,
+u = T = T_e - T_b the wheel torque. Sliding variable (16): s = lambda - lambda_d.
+Control (17)-(19), (25): u = b_hat^-1 (u_hat - k isat(s)), u_hat = -f_hat + d lambda_d/dt.
+Gain (20): k >= beta (F + eta) + (beta - 1) |u_hat|, |f - f_hat| <= F (App. A, A14-A15).
+
+Discrete at the ECU period T with zero-order hold. Three choices the paper leaves open:
+
+* The boundary layer with integral, (23)-(24). Inside |s| < phi the loop is
+  ds/dt = -(k/phi)(a s + b int s). We take a = 1, so that isat meets sgn(s) at the
+  layer's edge, and b = (k/phi) / (4 zeta^2), so the in-layer loop is a second-order
+  system with natural frequency (k/phi)/(2 zeta) and damping zeta (1: critical). The
+  integral is carried as its contribution z = int (k b/phi) s dt [1/s], integrated only
+  inside the layer and kept (frozen) outside it, so the torque is continuous at |s| = phi
+  and the integral's estimate of the model error survives a step of the target.
+* Discrete stability. With perfect cancellation and ZOH the in-layer loop is
+  s_{n+1} = s_n - T (k/phi) s_n - T z_n, z_{n+1} = z_n + T (k/phi)^2 / (4 zeta^2) s_n;
+  with zeta = 1 its poles are a double root at z = 1 - k T / (2 phi): no overshoot while
+  k T / phi <= 2, chattering beyond. App. A's k grows as 1/x1 and passes any such bound
+  at low speed, so k is limited to ``max_gain_kT_over_phi * phi / T`` (default 1: poles
+  at 0.5, margin for the model error); the step reports when the limit is active.
+* Anti-windup: z is frozen while the torque is saturated and s pushes further into
+  saturation (conditional integration).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .model import MIN_SPEED_RADPS, NominalModel, slip
+
+
+@dataclass(frozen=True, slots=True)
+class Bounds:
+    """A parameter known within [lo, hi] (App. A): estimate sqrt(lo hi) (A6), beta = sqrt(hi/lo) (A11)."""
+
+    lo: float
+    hi: float
+
+    @classmethod
+    def around(cls, nominal: float, uncertainty: float) -> "Bounds":
+        return cls(nominal * (1.0 - uncertainty), nominal * (1.0 + uncertainty))
+
+    @property
+    def estimate(self) -> float:
+        return math.sqrt(self.lo * self.hi)
+
+    @property
+    def beta(self) -> float:
+        return math.sqrt(self.hi / self.lo) if self.lo > 0 else 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class SlidingControllerParams:
+    """b1N, b2N, b3, C_v: parameter bounds (App. A); a1 = f1(x1) / x1^2 per C_v [1/rad per kg/m];
+    mu_p_nominal, lambda_p: the nominal adhesion curve; mu_p_min/max: its peak's bounds for F;
+    eta [1/s] reaching rate (21); phi boundary-layer width (slip units); zeta in-layer damping;
+    T_max [N m]; period_s; max_gain_kT_over_phi the discrete limit on k."""
+
+    b1N: Bounds
+    b2N: Bounds
+    b3: Bounds
+    C_v: Bounds
+    r_w_over_M_v: float  # f1 = C_v r_w x1^2 / M_v: r_w / M_v [m/kg]
+    mu_p_nominal: float
+    lambda_p: float
+    mu_p_min: float
+    mu_p_max: float
+    eta: float
+    phi: float
+    zeta: float
+    T_max: float
+    period_s: float
+    max_gain_kT_over_phi: float = 1.0
+
+    def nominal_model(self) -> NominalModel:
+        """The estimates of App. A as the ECU's model (used by the observers too)."""
+        return NominalModel(
+            b1N=self.b1N.estimate,
+            b2N=self.b2N.estimate,
+            b3=self.b3.estimate,
+            a1=self.C_v.estimate * self.r_w_over_M_v if self.C_v.hi > 0 else 0.0,
+            mu_p=self.mu_p_nominal,
+            lambda_p=self.lambda_p,
+        )
+
+
+class ControllerState(NamedTuple):
+    z: float = 0.0  # integral contribution int (k b / phi) s dt [1/s]
+
+
+class ControllerOutput(NamedTuple):
+    brake_torque_nm: float  # T_b requested, 0..limit
+    s: float  # sliding variable (16)
+    slip: float  # lambda from the estimates
+    k: float  # switching gain used
+    k_limited: bool  # the discrete limit on k was active
+    saturated: bool  # the request was clipped at 0 or at the limit
+
+
+class SlidingController:
+    """The controller; ``step`` is a pure function of its arguments."""
+
+    def __init__(self, p: SlidingControllerParams):
+        self.p = p
+        self.model = p.nominal_model()
+        # Relative bound of the adhesion error: |mu - mu_hat| <= dmu_rel |mu_hat| for any
+        # peak in [mu_p_min, mu_p_max] of the same shape.
+        self._dmu_rel = max(p.mu_p_max - p.mu_p_nominal, p.mu_p_nominal - p.mu_p_min) / p.mu_p_nominal
+        self._k_max = p.max_gain_kT_over_phi * p.phi / p.period_s
+
+    def bound_F(self, x1: float, lam: float, mu_hat: float) -> float:
+        """F(x) >= |f - f_hat| (App. A, A15), with f2 neglected (set to zero)."""
+        p, m = self.p, self.model
+        one_l = abs(1.0 + lam)
+        amu = abs(mu_hat)
+        dmu = self._dmu_rel * amu
+        drag = one_l * (p.C_v.beta - 1.0) * m.a1 * x1 * x1
+        wheel = p.b2N.beta * m.b2N * dmu + (p.b2N.beta - 1.0) * m.b2N * amu
+        vehicle = one_l * (p.b1N.beta * m.b1N * dmu + (p.b1N.beta - 1.0) * m.b1N * amu)
+        return (drag + wheel + vehicle) / x1
+
+    def step(
+        self,
+        st: ControllerState,
+        x1: float,
+        x2: float,
+        lambda_d: float,
+        dlambda_d: float = 0.0,
+        limit_nm: float | None = None,
+    ) -> tuple[ControllerState, ControllerOutput]:
+        """One period: states (estimates) in, brake torque request out.
+
+        ``limit_nm`` caps the request below T_max (the driver's demand: an ABS only
+        lowers the pressure the driver asks for).
+        """
+        p, m = self.p, self.model
+        lim = p.T_max if limit_nm is None or limit_nm > p.T_max else limit_nm
+        if lim < 0.0:
+            lim = 0.0
+        x1c = x1 if x1 > MIN_SPEED_RADPS else MIN_SPEED_RADPS
+        lam = slip(x1, x2)
+        s = lam - lambda_d
+        mu_hat = m.mu(lam)
+        f_hat = ((1.0 + lam) * m.a1 * x1c * x1c - (m.b2N + (1.0 + lam) * m.b1N) * mu_hat) / x1c  # (15)
+        b_hat = m.b3 / x1c
+        u_hat = -f_hat + dlambda_d  # (19)
+        k = p.b3.beta * (self.bound_F(x1c, lam, mu_hat) + p.eta) + (p.b3.beta - 1.0) * abs(u_hat)  # (20)
+        k_limited = k > self._k_max
+        if k_limited:
+            k = self._k_max
+        inside = -p.phi < s < p.phi
+        kisat = (k / p.phi) * s + st.z if inside else (k if s > 0 else -k) + st.z  # k * isat, (23)
+        u = (u_hat - kisat) / b_hat  # (25)
+        brake = -u
+        saturated = brake < 0.0 or brake > lim
+        z = st.z
+        if inside and not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
+            kp = k / p.phi
+            z += kp * kp / (4.0 * p.zeta * p.zeta) * s * p.period_s  # dz/dt = (k b / phi) s, (24)
+        brake = 0.0 if brake < 0.0 else (lim if brake > lim else brake)
+        return ControllerState(z), ControllerOutput(brake, s, lam, k, k_limited, saturated)
