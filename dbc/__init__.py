@@ -1,0 +1,73 @@
+"""The abs-bench bus contract: ``abs_bench.dbc`` and its Python codec.
+
+Both nodes (``ecu`` and ``plant_emulator``) import this package and never each other.
+See ``dbc/README.md`` for the message table, the E2E data IDs and the rejection rules.
+"""
+
+from .codec import (
+    Codec,
+    MessageSpec,
+    Receiver,
+    Rejected,
+    Rejection,
+    get_codec,
+    quantise,
+    to_message,
+)
+from .database import DBC_PATH, cycle_time_ms, e2e_data_ids, load_database, send_type
+from .e2e import E2EStatus, P2Checker, Profile2, check_counter, reference_crc
+from .layout import LayoutError
+from .messages import (
+    MESSAGE_TYPES,
+    BenchCommand,
+    BenchControl,
+    BenchMode,
+    BrakeCmd,
+    EcuDiag,
+    EcuMode,
+    EcuStatus,
+    FaultFlag,
+    Frame,
+    PlantTruth,
+    RefSensorStatus,
+    SensorStatus,
+    VehicleSpeedRef,
+    WheelSpeed,
+)
+
+__all__ = [
+    "DBC_PATH",
+    "MESSAGE_TYPES",
+    "BenchCommand",
+    "BenchControl",
+    "BenchMode",
+    "BrakeCmd",
+    "Codec",
+    "E2EStatus",
+    "EcuDiag",
+    "EcuMode",
+    "EcuStatus",
+    "FaultFlag",
+    "Frame",
+    "LayoutError",
+    "MessageSpec",
+    "P2Checker",
+    "PlantTruth",
+    "Profile2",
+    "Receiver",
+    "RefSensorStatus",
+    "Rejected",
+    "Rejection",
+    "SensorStatus",
+    "VehicleSpeedRef",
+    "WheelSpeed",
+    "check_counter",
+    "cycle_time_ms",
+    "e2e_data_ids",
+    "get_codec",
+    "load_database",
+    "quantise",
+    "reference_crc",
+    "send_type",
+    "to_message",
+]

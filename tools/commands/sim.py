@@ -8,8 +8,6 @@ from pathlib import Path
 
 from scenarios.reader import builtin_names, load
 
-from ..offline import bus_quantiser, simulate
-from ..report import write_results
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..offline import bus_quantiser, simulate  # heavy imports (matplotlib) only when run
+    from ..report import write_results
+
     doc = load(args.scenario)
     result = simulate(doc, quantiser=None if args.no_bus_scaling else bus_quantiser(), seed=args.seed)
     summary = write_results(args.out, doc.name, result.columns, result.plant_cfg, result.ecu_cfg, result.stopped)

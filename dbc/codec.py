@@ -1,0 +1,288 @@
+"""The per-frame codec of both nodes: typed frames in, CAN payloads out, and back.
+
+    codec = get_codec()
+    arbitration_id, data = codec.encode(WheelSpeed(counter=3, sensor_status=SensorStatus.OK,
+                                                   seq=1027, wheel_speed_meas=88.2,
+                                                   brake_demand=1200.0))
+    rx = codec.receiver(accept=(WheelSpeed, VehicleSpeedRef, BenchControl))
+    result = rx.receive(arbitration_id, data)   # WheelSpeed | ... | Rejected | None
+
+Decoding never raises: a frame that cannot be used comes back as :class:`Rejected` with a
+typed :class:`Rejection`. Checks run in this order: identifier, DLC, E2E CRC, E2E
+counter (receiver only: it needs state), value ranges. A frame with a good CRC but an
+out-of-range value still advances the counter state (its sender did send that counter).
+
+Encoding saturates physical values at the signal's min/max and wraps integer counters;
+it raises ValueError only for a value no frame can carry (NaN, or an enum value outside
+the VAL_ table). :func:`quantise` gives exactly what a receiver decodes after encoding.
+
+Everything here is built from the DBC at load time (see :mod:`dbc.layout`); the codec
+does not import python-can except inside :func:`to_message`.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable, Iterable
+from functools import lru_cache
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+from cantools.database.can import Database, Message
+
+from .database import cycle_time_ms, e2e_data_ids, load_database, send_type
+from .e2e import E2EStatus, P2Checker, Profile2
+from .layout import (
+    Field,
+    LayoutError,
+    OutOfRangeError,
+    make_pack,
+    make_quantise,
+    make_unpack,
+    message_fields,
+)
+from .messages import MESSAGE_TYPES, Frame
+
+if TYPE_CHECKING:
+    import can
+
+
+class Rejection(enum.Enum):
+    """Why a received frame was not accepted."""
+
+    UNKNOWN_ID = "unknown identifier"  # not in the DBC (or an extended identifier)
+    WRONG_DLC = "wrong DLC"
+    BAD_CRC = "bad E2E CRC"
+    REPEATED_COUNTER = "repeated E2E counter"
+    SKIPPED_COUNTER = "skipped E2E counter"
+    OUT_OF_RANGE = "value out of range or not in its value table"
+
+
+class Rejected(NamedTuple):
+    """A received frame that was not accepted."""
+
+    arbitration_id: int
+    reason: Rejection
+    message: str | None  # the DBC message name; None for an unknown identifier
+
+
+_REASON_OF_STATUS = {
+    E2EStatus.WRONGCRC: Rejection.BAD_CRC,
+    E2EStatus.REPEATED: Rejection.REPEATED_COUNTER,
+    E2EStatus.WRONGSEQUENCE: Rejection.SKIPPED_COUNTER,
+}
+_UNDECODABLE = (KeyError, OutOfRangeError)
+_E2E_OK = E2EStatus.OK  # module constant: Enum class attribute access is slow on the hot path
+# The first frame after start or reset sets the counter reference and is accepted (E2E P2's
+# INITIAL): the ECU must answer the plant's very first WheelSpeed, and after a timeout the
+# first good frame resynchronises at once. Its CRC has been checked all the same.
+_E2E_INITIAL = E2EStatus.INITIAL
+
+
+class MessageSpec:
+    """One DBC message: identity, timing, E2E profile and the generated pack/unpack."""
+
+    __slots__ = (
+        "message", "name", "frame_id", "length", "frame_type", "fields", "e2e",
+        "cycle_time_ms", "send_type", "pack", "unpack",
+    )
+
+    def __init__(self, message: Message, frame_type: type) -> None:
+        self.message = message
+        self.name: str = message.name
+        self.frame_id: int = message.frame_id
+        self.length: int = message.length
+        self.frame_type = frame_type
+        self.cycle_time_ms = cycle_time_ms(message)
+        self.send_type = send_type(message)
+        if message.is_extended_frame or message.is_fd or message.length != 8:
+            raise LayoutError(f"{self.name}: the contract uses classic 8-byte standard frames")
+        data_ids = e2e_data_ids(message)
+        skip: frozenset[str] = frozenset()
+        self.e2e: Profile2 | None = None
+        if data_ids is not None:
+            self.e2e = Profile2(data_ids)
+            skip = frozenset({self._check_e2e_layout()})
+        self.fields: tuple[Field, ...] = tuple(message_fields(message, frame_type, skip))
+        self.pack: Callable[[Any], int] = make_pack(list(self.fields), frame_type)
+        self.unpack: Callable[[int], Any] = make_unpack(list(self.fields), frame_type)
+
+    def _check_e2e_layout(self) -> str:
+        """Profile 2 fixes CRC = byte 0 and counter = low nibble of byte 1; returns the CRC name."""
+        by_start = {(s.start, s.length): s for s in self.message.signals}
+        crc, counter = by_start.get((0, 8)), by_start.get((8, 4))
+        if crc is None or counter is None or not crc.name.endswith("_CRC"):
+            raise LayoutError(f"{self.name}: E2E P02 needs <Msg>_CRC at 0|8 and a counter at 8|4")
+        return crc.name
+
+    def encode(self, frame: Any) -> bytes:
+        """The 8-byte payload of ``frame`` (CRC applied for E2E messages)."""
+        try:
+            w = self.pack(frame)
+        except KeyError as exc:
+            raise ValueError(f"{self.name}: {exc.args[0]!r} is not in its value table") from None
+        if self.e2e is not None:
+            w |= self.e2e.crc(w.to_bytes(8, "little"))
+        return w.to_bytes(8, "little")
+
+    def decode(self, data: bytes | bytearray) -> Any:
+        """Stateless decode: DLC, CRC and ranges, no counter check (for loggers and tools)."""
+        if len(data) != self.length:
+            return Rejected(self.frame_id, Rejection.WRONG_DLC, self.name)
+        if self.e2e is not None and not self.e2e.crc_ok(data):
+            return Rejected(self.frame_id, Rejection.BAD_CRC, self.name)
+        try:
+            return self.unpack(int.from_bytes(data, "little"))
+        except _UNDECODABLE:
+            return Rejected(self.frame_id, Rejection.OUT_OF_RANGE, self.name)
+
+    def __repr__(self) -> str:
+        return f"MessageSpec({self.name}, 0x{self.frame_id:03X}, e2e={self.e2e is not None})"
+
+
+class Codec:
+    """All messages of the bus contract, derived once from the DBC."""
+
+    def __init__(self, db: Database | None = None) -> None:
+        self.db = db if db is not None else load_database()
+        types = {t.__name__: t for t in MESSAGE_TYPES}
+        names = {m.name for m in self.db.messages}
+        if names != set(types):
+            raise LayoutError(f"DBC messages {sorted(names)} differ from {sorted(types)}")
+        self.specs: tuple[MessageSpec, ...] = tuple(
+            MessageSpec(m, types[m.name]) for m in self.db.messages
+        )
+        self._by_id = {s.frame_id: s for s in self.specs}
+        self._by_type: dict[type, MessageSpec] = {s.frame_type: s for s in self.specs}
+        self._by_name = {s.name: s for s in self.specs}
+        self._quantisers: dict[tuple[str, str], Callable[[Any], Any]] = {}
+
+    def spec(self, key: str | int | type) -> MessageSpec:
+        """The spec of a message by name, frame ID or frame type (KeyError if unknown)."""
+        if isinstance(key, str):
+            return self._by_name[key]
+        if isinstance(key, int):
+            return self._by_id[key]
+        return self._by_type[key]
+
+    def encode(self, frame: Frame) -> tuple[int, bytes]:
+        """(arbitration ID, 8-byte payload) of a frame."""
+        spec = self._by_type[type(frame)]
+        return spec.frame_id, spec.encode(frame)
+
+    def decode(
+        self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False
+    ) -> Frame | Rejected:
+        """Stateless decode of any frame (no counter check). Never raises."""
+        spec = None if is_extended_id else self._by_id.get(arbitration_id)
+        if spec is None:
+            return Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
+        return spec.decode(data)  # type: ignore[no-any-return]
+
+    def receiver(self, accept: Iterable[type] | None = None) -> Receiver:
+        """A stateful receiver for the frame types one node reads (default: all)."""
+        return Receiver(self, accept)
+
+    def quantise(self, message_name: str, signal_name: str, value: float) -> float:
+        """The value of a signal as a receiver decodes it after this codec encoded it."""
+        fn = self._quantisers.get((message_name, signal_name))
+        if fn is None:
+            spec = self._by_name[message_name]
+            field = next((f for f in spec.fields if f.signal.name == signal_name), None)
+            if field is None:
+                raise KeyError(f"{message_name} has no encodable signal {signal_name!r}")
+            q = make_quantise(field)
+            # numpy scalars: round() of a numpy 1.x float is not an int; float() is exact
+            fn = (lambda v, q=q: q(float(v))) if field.kind == "float" else q
+            self._quantisers[(message_name, signal_name)] = fn
+        try:
+            return float(fn(value))
+        except KeyError:
+            raise ValueError(f"{value!r} is not in the value table of {signal_name}") from None
+
+
+class Receiver:
+    """Per-node receive path: decode plus one E2E :class:`P2Checker` per E2E message.
+
+    Frames of DBC messages outside ``accept`` are ignored (``None``); identifiers not in
+    the DBC are rejected as UNKNOWN_ID. Pure: no I/O, no clock.
+    """
+
+    __slots__ = ("_entries", "_ignored", "_checkers")
+
+    def __init__(self, codec: Codec, accept: Iterable[type] | None = None) -> None:
+        wanted = set(codec._by_type) if accept is None else set(accept)
+        unknown = wanted - set(codec._by_type)
+        if unknown:
+            raise KeyError(f"not a message of the contract: {sorted(t.__name__ for t in unknown)}")
+        self._checkers: dict[type, P2Checker] = {}
+        # per identifier: (spec, checker or None); tuples keep the hot path to local loads
+        self._entries: dict[int, tuple[MessageSpec, P2Checker | None]] = {}
+        for spec in codec.specs:
+            if spec.frame_type not in wanted:
+                continue
+            checker = None if spec.e2e is None else P2Checker(spec.e2e)
+            if checker is not None:
+                self._checkers[spec.frame_type] = checker
+            self._entries[spec.frame_id] = (spec, checker)
+        self._ignored = frozenset(s.frame_id for s in codec.specs) - set(self._entries)
+
+    def receive(
+        self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False
+    ) -> Frame | Rejected | None:
+        """Check and decode one received data frame. Never raises."""
+        entry = self._entries.get(arbitration_id)
+        if entry is None or is_extended_id:
+            if not is_extended_id and arbitration_id in self._ignored:
+                return None
+            return Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
+        spec, checker = entry
+        if len(data) != 8:
+            return Rejected(arbitration_id, Rejection.WRONG_DLC, spec.name)
+        if checker is not None:
+            status = checker.check(data)
+            if status is not _E2E_OK and status is not _E2E_INITIAL:
+                return Rejected(arbitration_id, _REASON_OF_STATUS[status], spec.name)
+        try:
+            return spec.unpack(int.from_bytes(data, "little"))  # type: ignore[no-any-return]
+        except _UNDECODABLE:
+            return Rejected(arbitration_id, Rejection.OUT_OF_RANGE, spec.name)
+
+    def receive_message(self, msg: can.Message) -> Frame | Rejected | None:
+        """:meth:`receive` for a python-can message; error and remote frames are ignored."""
+        if msg.is_error_frame or msg.is_remote_frame:
+            return None
+        return self.receive(msg.arbitration_id, msg.data, msg.is_extended_id)
+
+    def checker(self, frame_type: type) -> P2Checker:
+        """The E2E state of one message (KeyError if it is not an accepted E2E message)."""
+        return self._checkers[frame_type]
+
+    def reset(self, frame_type: type | None = None) -> None:
+        """Forget the E2E counter reference of one message (or all), e.g. after a timeout."""
+        for t, checker in self._checkers.items():
+            if frame_type is None or t is frame_type:
+                checker.reset()
+
+
+@lru_cache(maxsize=1)
+def get_codec() -> Codec:
+    """The codec of the packaged DBC, built once per process."""
+    return Codec()
+
+
+def quantise(message_name: str, signal_name: str, value: float) -> float:
+    """``value`` as the receiver decodes it after encoding: rounded to the signal's
+    resolution and saturated at its min/max. Equal to encode -> decode through the codec,
+    so the offline simulation sees the numbers the bus would carry.
+
+    >>> quantise("WheelSpeed", "WheelSpeedMeas", 88.2024)
+    88.2
+    """
+    return get_codec().quantise(message_name, signal_name, value)
+
+
+def to_message(arbitration_id: int, data: bytes | bytearray) -> can.Message:
+    """A python-can message for ``codec.encode(...)``: standard identifier, DLC 8."""
+    import can  # only here: the codec itself does not depend on python-can
+
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, dlc=8)

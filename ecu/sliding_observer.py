@@ -1,0 +1,278 @@
+"""Sliding observer for the wheel (Sec. VI-B, eqs. 34-41), discrete at the ECU period.
+
+Eq. (36) with the one measurement y = x2 and the estimation error e2 = x2_hat - x2:
+
+    dx1_hat/dt = F1(x_hat) - h1 e2 - k1 sw(e2)
+    dx2_hat/dt = F2(x_hat) - h2 e2 - k2 sw(e2)
+
+F1, F2 the nominal model of eq. (27) at the estimate, h1, h2 the linear gains [1/s], k1, k2
+the switching gains [rad/s^2], sw = sat(e2 / phi) with a boundary width phi [rad/s]
+(phi = 0: sign, eq. 35).
+
+Why the x1 estimate can be robust to the mu-model error, and what that costs
+-----------------------------------------------------------------------------
+Write the model error as d = mu_road(lambda) - mu_hat(lambda_hat). The errors obey
+
+    de1/dt = -b1N d - h1 e2 - k1 sw,    de2/dt = +b2N d - h2 e2 - k2 sw.
+
+With k2 > b2N |d| the x2 error slides on e2 = 0, where (Utkin's equivalent control, eq. 40)
+the x2 injection v = h2 e2 + k2 sw averages to v_eq = b2N d: the x2 loop *measures* the
+adhesion error. The x1 equation carries the same disturbance scaled by b1N / b2N, a ratio
+the ECU knows (N_w J_w / (M_v r_w^2)) however wrong its mu curve is. So the matched choice
+
+    h1 = -(b1N / b2N) h2,  k1 = -(b1N / b2N) k2      (default)
+
+gives, on the surface, de1/dt = -b1N d + (b1N/b2N) v_eq = 0: x1_hat integrates the true
+deceleration b1N mu_road, reconstructed from the wheel, and the mu-model error drops out.
+But the same cancellation removes every trace of x1 from the x1 equation: e1 is constant on
+the surface, so an initial error never decays (and its relative size grows as the car
+slows). Any other k1 leaves de1/dt = c d with c = b1N + k1 b2N / k2, which does correct e1
+through the curve (d depends on lambda_hat, hence on x1_hat) but settles where
+mu_hat(lambda_hat) = mu_road(lambda): the EKF's biased point of Fig. 7, or no equilibrium at
+all once |mu_road| exceeds the model's peak (lambda = -0.2 on a 0.8 road against a 0.7 model).
+At the peak (dmu/dlambda = 0, held by the (B7) torque) x1 is not even locally observable
+(App. B). With constant gains one cannot have both robustness and convergence.
+
+What this module does (``adapt=True``, default)
+-----------------------------------------------
+Keep the matched injection (robust integration) and add the information the curve does
+carry: every ``window`` periods the window-mean x2 injection, r = mean(v) / b2N, is the
+measured-minus-predicted adhesion. A two-state Kalman update of (x1_hat, mu_p_hat) -- the
+vehicle speed and the road's peak, which scales the nominal curve -- uses it with
+sensitivities H = (mu_p_hat/mu_pN dmu/dlambda dlambda/dx1, mu(lambda)/mu_pN). When slip
+moves (brake application, a change of target) the two columns differ and both are found;
+in steady slip only one combination is, the other is held, and the matched integration
+carries x1 meanwhile. A sudden change of adhesion at constant slip (an icy patch) is, to
+the filter, as well explained by a slower vehicle as by a worse road; physics says the
+road, so a residual far outside its predicted spread reopens the road-peak variance
+(``gate``). In the paper's terms this is eq. (36) with k1, h1 matched plus a
+time-varying, covariance-scheduled addition to k1 -- and road identification, which the
+paper's conclusions ask for. The window mean, not each sample, is used because v is
+essentially the derivative of the measurement noise: its window sum telescopes to a
+difference of two samples, and its correlation with the slip used in H (which would
+otherwise bias the estimate) drops by the window length squared.
+
+``adapt=False`` gives the paper's constant-gain observer (36), with whatever h1, k1.
+
+Discretisation
+--------------
+The injection is integrated implicitly (backward Euler in e2, as Acary and Brogliato do for
+sliding modes): e2 at the end of the step solves e2 = a - T (h2 e2 + k2 sat(e2/phi)), where
+a is the error the model alone would leave. The map is monotone, solved in closed form, and
+stable for any h2 T, k2 T: no numerical chattering even with phi = 0, where the explicit
+(forward Euler) form chatters with amplitude k2 T (1.5 rad/s at 1 ms) and needs
+(h2 + k2/phi) T < 2. The model F1, F2 is explicit (it is bounded: |mu| <= mu_p).
+
+Guards: below ``min_speed_radps`` (max of x1_hat and y) slip is undefined and the observer
+only follows the wheel; estimates are clamped to [0, ``max_speed_radps``]; a frame with a
+non-finite y or u is ignored. Pure, plain floats, no numpy on the step path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .model import NominalModel, slip, slip_partials
+from .observer import Estimate
+
+
+class SlidingObserverState(NamedTuple):
+    """Estimate (x1, x2) [rad/s], road-peak estimate mu_p [-], covariance of (x1, mu_p)
+    (P11 [(rad/s)^2], P12 [rad/s], P22 [-]) and the open correction window: its length n
+    [periods], the sum of the x2 injection v [rad/s^2] and of x2_hat [rad/s] over it."""
+
+    x1: float
+    x2: float
+    mu_p: float
+    P11: float
+    P12: float
+    P22: float
+    n: int
+    sum_v: float
+    sum_x2: float
+
+
+@dataclass(frozen=True, slots=True)
+class SlidingObserverParams:
+    """Gains of eq. (36) and of the road-adaptive correction.
+
+    Defaults were found for the brief's car (b1N 32.7, b2N 1104 1/s^2, b3 1/(kg m^2),
+    v0 25 m/s, lambda_p 0.17-0.25, model peak 0.7 on a 0.8 road), T = 1 ms.
+
+    h2 [1/s], k2 [rad/s^2]: the x2 loop. k2 must exceed b2N |mu error| (about 1100 x 0.4 for
+    a 10 % x1 error at the start of braking) to reach the surface; inside the boundary
+    layer the loop is linear with bandwidth h2 + k2/phi = 475 1/s (the force measurement's
+    bandwidth, vs. its noise).
+    h1 [1/s], k1 [rad/s^2]: the x1 injection; None means matched, -(b1N/b2N) h2 and
+    -(b1N/b2N) k2 (see the module docstring).
+    phi: boundary-layer width of sat [rad/s]; 0 means sign.
+    period_s: the ECU period T [s].
+    adapt: the road-adaptive correction of (x1, mu_p) on (True) or the paper's plain (36).
+    window: ECU periods per correction (3 ms: short against the ~50 ms brake application
+    that carries most of the information, long enough to decorrelate the noise).
+    sigma_x1_rel: initial std of x1_hat relative to the initial guess [-].
+    sigma_mu_p: initial std of the road peak [-] (0.7 +- 0.15 spans wet to dry).
+    q_x1: intensity of the x1 random walk [(rad/s)^2/s] (errors in b1N/b2N, b3).
+    q_mu_p: intensity of the road-peak random walk [1/s].
+    r_mu: variance of the window-mean adhesion measurement [-] (noise, lag, curve shape).
+    gate: a residual beyond gate * sqrt(S) (S its predicted variance) means the road changed
+    -- an icy patch -- since the vehicle speed cannot jump: mu_p's variance is reopened to
+    sigma_mu_p^2 before the update, so the jump goes to mu_p, not to x1 (inf: off).
+    mu_p_min, mu_p_max: bounds of the road-peak estimate [-].
+    min_speed_radps, max_speed_radps: guards, see the module docstring [rad/s].
+    """
+
+    model: NominalModel
+    h2: float = 100.0
+    k2: float = 1500.0
+    h1: float | None = None
+    k1: float | None = None
+    phi: float = 4.0
+    period_s: float = 1e-3
+    adapt: bool = True
+    window: int = 3
+    sigma_x1_rel: float = 0.1
+    sigma_mu_p: float = 0.15
+    q_x1: float = 1.0
+    q_mu_p: float = 1e-4
+    r_mu: float = 0.04**2
+    gate: float = 3.0
+    mu_p_min: float = 0.05
+    mu_p_max: float = 1.5
+    min_speed_radps: float = 1.0
+    max_speed_radps: float = 1000.0
+
+    def __post_init__(self) -> None:
+        if not self.period_s > 0.0:
+            raise ValueError("period_s must be positive")
+        if not (self.h2 >= 0.0 and self.k2 >= 0.0 and self.phi >= 0.0):
+            raise ValueError("need h2, k2, phi >= 0")
+        if self.k2 == 0.0 and self.phi == 0.0 and self.h2 == 0.0:
+            raise ValueError("the x2 loop needs a gain")
+        if self.window < 1 or not self.r_mu > 0.0:
+            raise ValueError("need window >= 1 and r_mu > 0")
+
+    @property
+    def matched_ratio(self) -> float:
+        """-(b1N / b2N): the x1 injection per unit x2 injection that cancels the mu error."""
+        return -self.model.b1N / self.model.b2N
+
+
+class SlidingObserver:
+    """The sliding observer of eq. (36) behind the ``ecu.observer.Observer`` interface."""
+
+    def __init__(self, params: SlidingObserverParams) -> None:
+        p = params
+        self.params = p
+        rho = p.matched_ratio
+        self.h1 = rho * p.h2 if p.h1 is None else p.h1
+        self.k1 = rho * p.k2 if p.k1 is None else p.k1
+        T = p.period_s
+        self._T = T
+        self._den = 1.0 + T * p.h2  # implicit solve, outside the layer
+        self._lim = p.phi * self._den + T * p.k2  # |a| below this: inside the layer
+        self._inv_b2N = 1.0 / p.model.b2N
+        self._inv_mu_pN = 1.0 / p.model.mu_p
+
+    def initial(self, y0: float, x1_0: float) -> SlidingObserverState:
+        """x_hat(0) = (x1_0, y0), road peak = the model's, P = diag of the two sigmas."""
+        p = self.params
+        x1 = _clamp(x1_0, p.max_speed_radps)
+        x2 = _clamp(y0, p.max_speed_radps)
+        s1 = p.sigma_x1_rel * max(x1, x2, p.min_speed_radps)
+        return SlidingObserverState(x1, x2, p.model.mu_p, s1 * s1, 0.0, p.sigma_mu_p**2, 0, 0.0, 0.0)
+
+    def step(
+        self, state: SlidingObserverState, y: float, u: float, x1_ref: float | None = None
+    ) -> tuple[SlidingObserverState, Estimate]:
+        """One ECU period: y the wheel speed measured at its end, u the torque held over it."""
+        p = self.params
+        if not (math.isfinite(y) and math.isfinite(u)):
+            return state, Estimate(state.x1, state.x2)  # a bad frame: hold
+        x1, x2, mu_p, P11, P12, P22, n, sum_v, sum_x2 = state
+        vmax = p.max_speed_radps
+        if y < 0.0:
+            y = 0.0
+        if (x1 if x1 > y else y) < p.min_speed_radps:
+            # Slip undefined (eq. 3): follow the wheel, hold x1, drop the open window.
+            new = SlidingObserverState(x1, _clamp(y, vmax), mu_p, P11, P12, P22, 0, 0.0, 0.0)
+            return new, Estimate(new.x1, new.x2)
+        m = p.model
+        T = self._T
+        mu = m.mu(slip(x1, x2)) * (mu_p * self._inv_mu_pN)  # the curve scaled to the road peak
+        F1 = m.b1N * mu - m.f1(x1)
+        F2 = -m.b2N * mu + m.b3 * u
+        # Implicit injection: e2 = a - T (h2 e2 + k2 sat(e2/phi)), a = error of the model alone.
+        a = x2 + T * F2 - y
+        lim = self._lim
+        if -lim <= a <= lim:
+            sw = a / lim if lim > 0.0 else 0.0
+            e2 = p.phi * sw
+        else:
+            sw = 1.0 if a > 0.0 else -1.0
+            e2 = (a - T * p.k2 * sw) / self._den
+        x2 = _clamp(y + e2, vmax)
+        x1 = x1 + T * (F1 - self.h1 * e2 - self.k1 * sw)
+        if p.adapt:
+            n += 1
+            sum_v += p.h2 * e2 + p.k2 * sw  # v, the x2 injection [rad/s^2]
+            sum_x2 += x2
+            if n >= p.window:
+                x1, mu_p, P11, P12, P22 = self._correct(x1, sum_x2 / n, mu_p, P11, P12, P22, n, sum_v)
+                n, sum_v, sum_x2 = 0, 0.0, 0.0
+        x1 = _clamp(x1, vmax)
+        return SlidingObserverState(x1, x2, mu_p, P11, P12, P22, n, sum_v, sum_x2), Estimate(x1, x2)
+
+    def _correct(
+        self, x1: float, x2m: float, mu_p: float, P11: float, P12: float, P22: float, n: int, sum_v: float
+    ) -> tuple[float, float, float, float, float]:
+        """Kalman update of (x1, mu_p) from the window-mean adhesion residual mean(v)/b2N."""
+        p = self.params
+        m = p.model
+        dt = n * self._T
+        P11 += p.q_x1 * dt
+        P22 += p.q_mu_p * dt
+        if x1 < p.min_speed_radps:
+            return x1, mu_p, P11, P12, P22
+        lam = slip(x1, x2m)
+        dl1, _ = slip_partials(x1, x2m)
+        H1 = mu_p * self._inv_mu_pN * m.dmu(lam) * dl1  # d(mu_hat)/d(x1)  [s/rad]
+        H2 = m.mu(lam) * self._inv_mu_pN  # d(mu_hat)/d(mu_p)  [-]
+        r = sum_v * self._inv_b2N / n  # measured minus predicted adhesion
+        PH1 = P11 * H1 + P12 * H2
+        PH2 = P12 * H1 + P22 * H2
+        S = H1 * PH1 + H2 * PH2 + p.r_mu
+        if r * r > p.gate * p.gate * S and P22 < p.sigma_mu_p * p.sigma_mu_p:
+            # The adhesion jumped by more than the filter thinks x1 and mu_p can explain: the
+            # road changed (the vehicle speed cannot jump). Reopen mu_p, forget the correlation.
+            P22 = p.sigma_mu_p * p.sigma_mu_p
+            P12 = 0.0
+            PH1 = P11 * H1
+            PH2 = P22 * H2
+            S = H1 * PH1 + H2 * PH2 + p.r_mu
+        K1, K2 = PH1 / S, PH2 / S
+        x1 += K1 * r
+        mu_p += K2 * r
+        P11 -= K1 * PH1
+        P12 -= K1 * PH2
+        P22 -= K2 * PH2
+        # Keep P symmetric positive definite against rounding and the mu_p clamp.
+        P11 = P11 if P11 > 1e-9 else 1e-9
+        P22 = P22 if P22 > 1e-12 else 1e-12
+        lim = math.sqrt(P11 * P22) * (1.0 - 1e-9)
+        if not -lim <= P12 <= lim:
+            P12 = lim if P12 > 0.0 else -lim
+        if mu_p < p.mu_p_min:
+            mu_p = p.mu_p_min
+        elif mu_p > p.mu_p_max:
+            mu_p = p.mu_p_max
+        return x1, mu_p, P11, P12, P22
+
+
+def _clamp(x: float, hi: float) -> float:
+    """Speeds are >= 0 and bounded; NaN maps to 0."""
+    if x > 0.0:
+        return x if x < hi else hi
+    return 0.0

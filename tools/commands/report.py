@@ -1,0 +1,52 @@
+"""``abs-bench report``: run the paper's and the surfaces' scenarios offline and print
+the README's results tables (markdown), from numbers measured in this run."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from scenarios.reader import load
+
+
+PAPER = ("paper-fig5", "paper-fig6")
+SURFACES = ("dry", "wet", "snow", "ice")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="print the README's results tables, measured now")
+    p.add_argument("--out", type=Path, default=Path("out/report"), help="where each run's results go")
+    p.set_defaults(func=run)
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..offline import bus_quantiser, simulate  # heavy imports (matplotlib) only when run
+    from ..report import write_results
+
+    q = bus_quantiser()
+    summaries = {}
+    for name in (*PAPER, *SURFACES):
+        r = simulate(load(name), quantiser=q)
+        summaries[name] = write_results(args.out / name, name, r.columns, r.plant_cfg, r.ecu_cfg, r.stopped)
+    print("| scenario | reached (layer) s | settled (+-0.005) s | slip error RMS / max | decel. 1st s [g] | time at T_max s | stop distance m |")
+    print("|---|---|---|---|---|---|---|")
+    for name in PAPER:
+        s = summaries[name]
+        reach = ", ".join(f"{_fmt(r['reached_s'], '.3f')}" for r in s["reaching"])
+        settle = ", ".join(f"{_fmt(r['settled_s'], '.3f')}" for r in s["reaching"])
+        print(f"| {name} | {reach} | {settle} | {_fmt(s['slip_error_rms'], '.4f')} / {_fmt(s['slip_error_max'], '.4f')} | "
+              f"{_fmt(s['mean_decel_first_second_g'], '.3f')} | {s['time_at_torque_limit_s']:.3f} | {_fmt(s['stop_distance_m'], '.2f')} |")  # fmt: skip
+    print()
+    print("| surface | peak mu | stop time s | stop distance m | limit v0^2/(2 mu g) m | ratio | limit with drag m | ratio with drag |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name in SURFACES:
+        s = summaries[name]
+        print(f"| {name} | {s['mu_p_road']:.3f} | {_fmt(s['stop_time_s'], '.2f')} | {_fmt(s['stop_distance_m'], '.1f')} | "
+              f"{s['physical_limit_stop_distance_m']:.1f} | {_fmt(s['stop_distance_ratio'], '.3f')} | "
+              f"{s['physical_limit_with_drag_m']:.1f} | {_fmt(s['stop_distance_ratio_with_drag'], '.3f')} |")  # fmt: skip
+    print(f"\nresults of each run in {args.out}/<scenario>/")
+    return 0
