@@ -4,6 +4,7 @@ Both nodes (``ecu`` and ``plant_emulator``) import this package and never each o
 See ``dbc/README.md`` for the message table, the E2E data IDs and the rejection rules.
 """
 
+from .bus import BusOpenError, open_bus
 from .codec import (
     Codec,
     MessageSpec,
@@ -36,6 +37,8 @@ from .messages import (
 )
 
 __all__ = [
+    "BusOpenError",
+    "open_bus",
     "DBC_PATH",
     "MESSAGE_TYPES",
     "BenchCommand",

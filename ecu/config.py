@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from scenarios.common import read_run, read_vehicle
 from scenarios.reader import Document, Section
 
-from .core import EcuCore, EcuParams, SlipSchedule
+from .core import EcuCore, EcuParams, EcuState, SlipSchedule
 from .observer import Observer, StateFeedback
 from .sliding_controller import Bounds, SlidingController, SlidingControllerParams
 
@@ -22,8 +22,13 @@ class EcuConfig:
     core: EcuCore
     feedback: str
     period_s: float
-    x1_0_guess_factor: float  # initial vehicle-speed estimate = factor * first wheel speed / (1 + slip0 guess)
+    x1_0_guess_factor: float  # the observers' first x1 = factor * first measured wheel speed
     wheel_speed_timeout_periods: int
+    recovery_periods: int  # good WheelSpeed frames in a row before leaving fallback
+
+    def initial_state(self, y0: float) -> EcuState:
+        """The ECU's state on its first wheel-speed measurement y0 [rad/s]."""
+        return self.core.initial(y0, self.x1_0_guess_factor * y0)
 
 
 def controller_params(doc: Document, c: Section | None = None) -> SlidingControllerParams:
@@ -94,8 +99,12 @@ def ecu_config(doc: Document) -> EcuConfig:
         activation_demand_nm=e.quantity("activation_demand", "N*m", 10.0, min=0.0),
         min_active_speed_mps=e.quantity("min_active_speed", "m/s", 1.0, min=0.0),
     )
-    timeout = e.integer("wheel_speed_timeout_periods", 10, min=1, max=10000)
+    # 10 periods (10 ms at 1 ms): shorter than the E2E counter's 16-frame wrap, so a gap the
+    # counter cannot see is always caught by the timeout.
+    timeout = e.integer("wheel_speed_timeout_periods", 10, min=1, max=15)
+    recovery = e.integer("recovery_periods", 5, min=1, max=1000)
     guess = e.number("initial_speed_guess_factor", 1.0, positive=True, max=2.0)
     e.done()
-    return EcuConfig(EcuCore(ecu_params, SlidingController(params), observer), kind, run.period_s, guess, timeout)
+    core = EcuCore(ecu_params, SlidingController(params), observer)
+    return EcuConfig(core, kind, run.period_s, guess, timeout, recovery)
 

@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
+
 from scenarios.common import VehicleData
 
 from . import sensor as wss
@@ -95,6 +97,15 @@ class Measurement(NamedTuple):
     status: wss.SensorStatus
     v_ref_mps: float
     brake_demand_nm: float
+
+
+def noise_samples(seed: int, periods: int) -> np.ndarray:
+    """Standard-normal samples for the sensors, one row (wheel, reference) per period.
+
+    The random stream lives with the caller (the offline loop or the plant node), so the
+    core stays pure and the same seed gives the same run offline and over the bus.
+    """
+    return np.random.default_rng(seed).standard_normal((periods + 1, 2))
 
 
 class Plant:

@@ -8,13 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from scenarios.reader import load, resolve
-from tools.offline import OfflineRun, simulate
+from tools.offline import OfflineRun, bus_quantiser, simulate
 
 
 @lru_cache(maxsize=None)
 def run_builtin(name: str) -> OfflineRun:
-    """An offline run of a built-in scenario, cached across tests (they only read it)."""
-    return simulate(load(name))
+    """An offline run of a built-in scenario as ``abs-bench sim`` does it (values rounded as
+    the DBC carries them), cached across tests (they only read it)."""
+    return simulate(load(name), quantiser=bus_quantiser())
 
 
 def edited(tmp_path: Path, name: str, replace: dict[str, str] | None = None, append: str = "") -> Path:

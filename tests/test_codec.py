@@ -168,10 +168,10 @@ def test_quantise_equals_encode_then_decode(message: str, signal: str, value: fl
 
 def test_quantise_examples() -> None:
     # exactly cantools' raw * scale, with the raw rounded and saturated
-    assert quantise("WheelSpeed", "WheelSpeedMeas", 88.2024) == 17640 * 0.005
-    assert quantise("WheelSpeed", "WheelSpeedMeas", 1e9) == 65535 * 0.005
+    assert quantise("WheelSpeed", "WheelSpeedMeas", 88.2024) == 44101 * 0.002
+    assert quantise("WheelSpeed", "WheelSpeedMeas", 1e9) == 65535 * 0.002
     assert quantise("BrakeCmd", "BrakeTorqueReq", -5.0) == 0.0
-    assert quantise("VehicleSpeedRef", "VehicleSpeedRefMeas", 27.7777) == 13889 * 0.002
+    assert quantise("VehicleSpeedRef", "VehicleSpeedRefMeas", 27.7777) == 27778 * 0.001
     assert quantise("EcuStatus", "SlipEst", -0.12345) == -123 * 0.001
     assert quantise("EcuStatus", "SlipEst", -math.inf) == -1024 * 0.001
     assert quantise("PlantTruth", "BrakeTorqueApplied", 1001.0) == 1000.0  # 2 N m steps, half to even

@@ -1,7 +1,8 @@
 """Recording every frame of a run with python-can's own writers.
 
 A separate bus connection (its own socket, as candump has) feeds a ``can.Notifier``
-into ``can.Logger``, which picks the format by suffix: candump ``.log`` (default),
+into ``can.Logger``; it also receives what the bench itself sends on it (BenchControl),
+so the capture holds every frame of the run. ``can.Logger`` which picks the format by suffix: candump ``.log`` (default),
 ``.asc`` or ``.blf``. Stopping flushes and closes the file, so a run interrupted by
 Ctrl-C or SIGTERM still leaves a complete, readable capture.
 """
@@ -22,7 +23,7 @@ class Capture:
         if path.suffix not in FORMATS:
             raise ValueError(f"capture format {path.suffix!r}: not one of {', '.join(FORMATS)}")
         self.path = path
-        self.bus = can.Bus(**bus_kwargs, receive_own_messages=False)
+        self.bus = can.Bus(**bus_kwargs, receive_own_messages=True)
         self.writer = can.Logger(str(path))
         self.notifier = can.Notifier(self.bus, [self.writer], timeout=0.05)
         self._stopped = False

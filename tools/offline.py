@@ -15,7 +15,7 @@ import numpy as np
 from ecu.config import EcuConfig, ecu_config
 from ecu.core import EcuInput
 from plant_emulator.config import plant_config
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.plant import Plant, PlantConfig, noise_samples
 from plant_emulator.sensor import SensorStatus
 from scenarios.reader import Document
 
@@ -47,11 +47,6 @@ class OfflineRun:
     stopped: bool  # ended below the stop speed (not at the end time)
 
 
-def initial_speed_guess(cfg: EcuConfig, y0: float) -> float:
-    """The observers' first x1: the first wheel speed scaled by the scenario's factor."""
-    return cfg.x1_0_guess_factor * y0
-
-
 def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0) -> OfflineRun:
     """Run a scenario to its stop or end time; one trace row per ECU period."""
     from scenarios.common import read_run
@@ -63,14 +58,13 @@ def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0
     plant = Plant(pcfg)
     core = ecfg.core
     n_max = int(round(run.end_time_s / run.period_s))
-    rng = np.random.default_rng(seed)
-    noise = rng.standard_normal((n_max + 1, 2))  # the random stream lives here, not in the core
+    noise = noise_samples(seed, n_max)
 
     rows: dict[str, list[float]] = {name: [] for name in _ROW}
     pst = plant.initial()
     pst, meas = plant.measure(pst, *noise[0])
     y0 = q("wheel_speed", meas.omega_w_radps)
-    est = core.initial(y0, initial_speed_guess(ecfg, y0))
+    est = ecfg.initial_state(y0)
     stopped = False
     for k in range(n_max):
         y = q("wheel_speed", meas.omega_w_radps)

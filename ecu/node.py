@@ -1,0 +1,230 @@
+"""``abs-ecu``: the ABS ECU node, an I/O shell over a ``can.BusABC``.
+
+The node blocks in ``bus.recv`` and handles each frame as it arrives (no polling
+sleep): a ``VehicleSpeedRef`` is kept for the WheelSpeed of the same period; a
+``WheelSpeed`` runs one pure ``EcuCore.step`` and is answered at once by one
+``BrakeCmd`` with the same sequence number; every 10th period adds ``EcuStatus`` and
+``EcuDiag``. Frames are checked by the bus contract (DLC, E2E CRC and alive counter,
+ranges); rejected ones are counted per reason and never used.
+
+Fallback (documented in the README's fault table): no valid WheelSpeed for
+``wheel_speed_timeout_periods`` (10 ms by default) puts the ECU in FALLBACK: it stops
+modulating, resets the E2E counter reference, and answers the next frames in mode
+FALLBACK with the driver's demand (conventional braking) until ``recovery_periods`` good
+frames in a row have come; then it re-initialises its observer and controller from the
+fresh measurements and modulates again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+import dbc
+from scenarios.reader import ScenarioError, load
+
+from .config import EcuConfig, ecu_config
+from .core import EcuInput, EcuMode, EcuState
+
+STATUS_EVERY = 10  # EcuStatus and EcuDiag every 10 periods (10 ms at 1 ms)
+
+RECORD_COLUMNS = (
+    "seq", "t_s", "omega_w_meas_radps", "v_ref_mps", "brake_demand_nm", "brake_torque_cmd_nm", "slip_target",
+    "s", "slip_est", "v_est_mps", "omega_v_est_radps", "k_gain", "saturated", "mode", "handle_us",
+)  # fmt: skip
+
+_REASON_FLAG = {
+    dbc.Rejection.BAD_CRC: dbc.FaultFlag.BAD_CRC,
+    dbc.Rejection.REPEATED_COUNTER: dbc.FaultFlag.BAD_COUNTER,
+    dbc.Rejection.SKIPPED_COUNTER: dbc.FaultFlag.BAD_COUNTER,
+    dbc.Rejection.WRONG_DLC: dbc.FaultFlag.BAD_DLC,
+}
+
+
+class EcuNode:
+    """The ECU on a bus: ``run`` handles frames until BenchControl STOP or a signal."""
+
+    def __init__(self, cfg: EcuConfig, bus: can.BusABC, *, exit_on_stop: bool = True) -> None:
+        self.cfg, self.bus = cfg, bus
+        self.core = cfg.core
+        self.r_w = cfg.core.p.r_w
+        self.codec = dbc.get_codec()
+        self.rx = self.codec.receiver(accept=(dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl))
+        self.timeout_s = cfg.wheel_speed_timeout_periods * cfg.period_s
+        self.exit_on_stop = exit_on_stop
+        self.state: EcuState | None = None
+        self.ref: dbc.VehicleSpeedRef | None = None
+        self.rejections: Counter[str] = Counter()
+        self.rejected_total = 0
+        self.timeouts = 0
+        self.fault_flags = dbc.FaultFlag.NONE
+        self.fallback = False
+        self.good_in_row = 0
+        self.seq0: int | None = None  # first sequence number: t = (seq - seq0) T
+        self.last_seq = 0
+        self.last_demand = 0.0
+        self.last_out: Any = None
+        self.handled = 0
+        self.tx_counter = 0  # BrakeCmd's own alive counter (E2E P2: one step per frame sent)
+        self.rows: list[tuple[float, ...]] = []
+        self.stop_requested = False
+
+    # -- frames -----------------------------------------------------------------------------
+
+    def _send(self, frame: Any) -> None:
+        self.bus.send(dbc.to_message(*self.codec.encode(frame)))
+
+    def _reject(self, r: dbc.Rejected) -> None:
+        self.rejections[r.reason.name] += 1
+        self.rejected_total += 1
+        self.fault_flags |= _REASON_FLAG.get(r.reason, dbc.FaultFlag.NONE)
+
+    def _on_timeout(self) -> None:
+        """No valid WheelSpeed within the timeout: fallback; resynchronise the counter."""
+        if self.state is None:
+            return
+        self.timeouts += 1
+        self.fault_flags |= dbc.FaultFlag.WHEEL_SPEED_TIMEOUT
+        self.fallback = True
+        self.good_in_row = 0
+        self.rx.reset(dbc.WheelSpeed)
+        self.rx.reset(dbc.VehicleSpeedRef)
+        self._send_status(EcuMode.FALLBACK)
+
+    def _on_wheel_speed(self, ws: dbc.WheelSpeed, t_rx: float) -> None:
+        cfg = self.cfg
+        ref = self.ref if self.ref is not None and self.ref.seq == ws.seq else None
+        if self.seq0 is None:
+            self.seq0 = ws.seq
+        y = ws.wheel_speed_meas
+        sensor_ok = ws.sensor_status is dbc.SensorStatus.OK
+        if not sensor_ok:
+            self.fault_flags |= dbc.FaultFlag.SENSOR_DROPOUT
+        if self.fallback:
+            self.good_in_row += 1
+            if self.good_in_row >= cfg.recovery_periods:
+                self.fallback = False  # debounced: the frames are back; start afresh from them
+                self.state = None
+                self.fault_flags = dbc.FaultFlag.NONE
+        if self.state is None:
+            self.state = cfg.initial_state(y)
+        inp = EcuInput(y, sensor_ok, ws.brake_demand, ref.vehicle_speed_ref_meas if ref else None, self.fallback)
+        if inp.v_ref_mps is None and cfg.feedback == "state":
+            inp = inp._replace(fallback=True)  # no reference speed for this period: cannot control
+        self.state, out = self.core.step(self.state, inp)
+        self._send(dbc.BrakeCmd(self.tx_counter, dbc.EcuMode(int(out.mode)), ws.seq, out.brake_torque_nm,
+                                dbc.FaultFlag(self.fault_flags)))  # fmt: skip
+        self.tx_counter = (self.tx_counter + 1) & 0xF
+        self.last_seq, self.last_demand, self.last_out = ws.seq, ws.brake_demand, out
+        k = (ws.seq - self.seq0) & 0xFFFF
+        if k % STATUS_EVERY == 0:
+            self._send_status(out.mode)
+        self.handled += 1
+        self.rows.append((
+            float(ws.seq), k * cfg.period_s, y, inp.v_ref_mps if inp.v_ref_mps is not None else np.nan,
+            ws.brake_demand, out.brake_torque_nm, out.slip_target, out.s, out.slip_est, out.estimate.x1 * self.r_w,
+            out.estimate.x1, out.k_gain, float(out.saturated), float(out.mode), (time.perf_counter() - t_rx) * 1e6,
+        ))  # fmt: skip
+
+    def _send_status(self, mode: EcuMode) -> None:
+        out = self.last_out
+        if out is not None:
+            self._send(dbc.EcuStatus(out.estimate.x1 * self.r_w, out.slip_est, out.slip_target, out.s,
+                                     dbc.EcuMode(int(mode)), dbc.FaultFlag(self.fault_flags), self.rejected_total & 0xFF))  # fmt: skip
+        r = self.rejections
+        self._send(dbc.EcuDiag(r["UNKNOWN_ID"] & 0xFF, r["WRONG_DLC"] & 0xFF, r["BAD_CRC"] & 0xFF,
+                               r["REPEATED_COUNTER"] & 0xFF, r["SKIPPED_COUNTER"] & 0xFF, r["OUT_OF_RANGE"] & 0xFF,
+                               self.timeouts & 0xFF, 0))  # fmt: skip
+
+    def handle(self, msg: can.Message) -> None:
+        """One received frame (the per-frame path)."""
+        t_rx = time.perf_counter()
+        r = self.rx.receive_message(msg)
+        if r is None:
+            return
+        if isinstance(r, dbc.WheelSpeed):
+            self._on_wheel_speed(r, t_rx)
+        elif isinstance(r, dbc.VehicleSpeedRef):
+            self.ref = r
+        elif isinstance(r, dbc.Rejected):
+            self._reject(r)
+        elif isinstance(r, dbc.BenchControl):
+            if r.bench_command is dbc.BenchCommand.STOP and self.exit_on_stop:
+                self.stop_requested = True
+            elif r.bench_command is dbc.BenchCommand.RESET:
+                self.state, self.seq0, self.fallback = None, None, False
+                self.rx.reset()
+
+    def run(self, max_idle_s: float | None = None) -> None:
+        """Handle frames until STOP, a signal, or ``max_idle_s`` without any frame."""
+        idle_since = time.monotonic()
+        while not self.stop_requested:
+            msg = self.bus.recv(self.timeout_s)
+            if msg is None:
+                if not self.fallback:
+                    self._on_timeout()
+                if max_idle_s is not None and time.monotonic() - idle_since > max_idle_s:
+                    break
+                continue
+            idle_since = time.monotonic()
+            self.handle(msg)
+
+    def record(self, path: Path) -> None:
+        """Write what the ECU computed each period (its 'measurement' log, as a calibration
+        tool's DAQ list would record it)."""
+        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(RECORD_COLUMNS))
+        np.savez(path, **{name: data[:, i] for i, name in enumerate(RECORD_COLUMNS)},
+                 rejections=np.array(sorted(self.rejections.items()), dtype=object), timeouts=self.timeouts)  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="abs-ecu", description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", required=True, help="a built-in scenario name or a path")
+    p.add_argument("--interface", help="python-can interface; default: python-can's config (CAN_INTERFACE, config file)")
+    p.add_argument("--channel", help="channel; default: python-can's config (CAN_CHANNEL, config file)")
+    p.add_argument("--record", type=Path, help="write what the ECU computed each period here (.npz)")
+    p.add_argument("--max-idle", type=float, help="exit after this many seconds without any frame")
+    args = p.parse_args(argv)
+    try:
+        cfg = ecu_config(load(args.scenario))
+    except ScenarioError as exc:
+        print(f"abs-ecu: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        bus = dbc.open_bus(args.interface, args.channel)
+    except dbc.BusOpenError as exc:
+        print(f"abs-ecu: error: {exc}", file=sys.stderr)
+        return 2
+    node = EcuNode(cfg, bus)
+
+    def stop(signum: int, frame: Any) -> None:
+        node.stop_requested = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(f"abs-ecu: ready on {bus.channel_info} ({cfg.feedback} feedback)", flush=True)
+    status = 0
+    try:
+        node.run(args.max_idle)
+    except can.CanError as exc:
+        print(f"abs-ecu: error: bus failed: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        if args.record:
+            node.record(args.record)
+        bus.shutdown()
+    rej = ", ".join(f"{k} {v}" for k, v in sorted(node.rejections.items())) or "none"
+    print(f"abs-ecu: {node.handled} periods handled, rejected: {rej}, timeouts {node.timeouts}", flush=True)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,272 @@
+"""``abs-plant``: the plant emulator node, an I/O shell over a ``can.BusABC``.
+
+Every ECU period k the node reads the sensors (``Plant.measure``), sends
+``VehicleSpeedRef`` and then ``WheelSpeed`` with sequence number k, waits for the
+``BrakeCmd`` that answers k, and integrates the period (``Plant.advance``) with that
+torque request latched, as an actuator driver latches its set-point at the period
+boundary. Timing modes:
+
+* ``lockstep``: period k is integrated only after BrakeCmd k arrives; no answer within
+  ``--cmd-timeout`` counts as a loss. It runs as fast as the bus allows and gives the
+  same result on any machine (and the same trace as ``abs-bench sim``).
+* ``realtime``: period k starts at t0 + k T on the monotonic clock (sleep, then spin for
+  the last stretch); the newest BrakeCmd received by the end of the period is applied,
+  whichever period it answers. If it is not the answer to period k, the period counts as
+  late; if no command at all came during the period, as missing.
+
+Without any command for ``cmd_loss_limit`` periods in a row the plant applies the
+driver's demand alone (the valves of a silent ABS open: conventional braking); a
+BrakeCmd in mode FALLBACK asks for the same. The node records its own ground truth every period
+(``--record``, an .npz) because the frames carry scaled, quantised signals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+import dbc
+from scenarios.common import read_run
+from scenarios.reader import ScenarioError, load
+
+from .config import plant_config
+from .plant import Plant, PlantConfig, noise_samples
+from .sensor import SensorStatus
+
+TRUTH_EVERY = 10  # PlantTruth every 10 periods (10 ms at 1 ms)
+SPIN_S = 200e-6  # the last 200 us before a deadline are spun, not slept (sleep overshoots)
+
+RECORD_COLUMNS = (
+    "seq", "t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "mu", "mu_peak_road", "distance_m",
+    "omega_w_meas_radps", "v_ref_mps", "brake_demand_nm", "brake_torque_cmd_nm", "brake_torque_nm",
+    "substeps", "cmd_received", "cmd_late",
+)  # fmt: skip
+
+
+@dataclass
+class PlantCounters:
+    """What went wrong with the commands: lost (timeout), late (after the deadline),
+    rejected (bad CRC, counter, DLC, range) and unknown IDs seen."""
+
+    periods: int = 0
+    lost: int = 0
+    late: int = 0
+    rejected: int = 0
+    unknown_ids: int = 0
+    late_periods: int = 0  # the plant itself missed its own deadline (realtime)
+    fallback_periods: int = 0  # the driver's demand alone was applied
+    rejections: dict[str, int] = field(default_factory=dict)
+
+
+class PlantNode:
+    """The plant emulator on a bus: ``run`` drives the pure ``Plant`` until the stop."""
+
+    def __init__(self, cfg: PlantConfig, bus: can.BusABC, *, end_time_s: float, stop_speed_mps: float,
+                 mode: str = "lockstep", seed: int = 0, cmd_timeout_s: float = 0.1,
+                 cmd_loss_limit: int = 3) -> None:  # fmt: skip
+        self.cfg, self.bus, self.mode = cfg, bus, mode
+        self.plant = Plant(cfg)
+        self.n_max = int(round(end_time_s / cfg.period_s))
+        self.stop_speed = stop_speed_mps
+        self.noise = noise_samples(seed, self.n_max)
+        self.cmd_timeout_s = cmd_timeout_s
+        self.cmd_loss_limit = cmd_loss_limit
+        self.codec = dbc.get_codec()
+        self.rx = self.codec.receiver(accept=(dbc.BrakeCmd, dbc.BenchControl))
+        self.counters = PlantCounters()
+        self.rows: list[tuple[float, ...]] = []
+        self.stop_requested = False
+        self.stopped = False  # the run ended below the stop speed (not at the end time)
+        self._pending: dbc.BrakeCmd | None = None  # the newest BrakeCmd received
+        self._cmds_received = 0
+
+    # -- receive path ---------------------------------------------------------------------
+
+    def _handle(self, msg: can.Message) -> None:
+        r = self.rx.receive_message(msg)
+        if r is None:
+            return
+        if isinstance(r, dbc.Rejected):
+            if r.reason is dbc.Rejection.UNKNOWN_ID:
+                self.counters.unknown_ids += 1
+            else:
+                self.counters.rejected += 1
+                key = r.reason.name
+                self.counters.rejections[key] = self.counters.rejections.get(key, 0) + 1
+        elif isinstance(r, dbc.BrakeCmd):
+            self._pending = r
+            self._cmds_received += 1
+        elif isinstance(r, dbc.BenchControl) and r.bench_command in (dbc.BenchCommand.STOP, dbc.BenchCommand.RESET):
+            self.stop_requested = True
+
+    def wait_start(self, timeout_s: float) -> bool:
+        """Wait for BenchControl START (the bench's go); False on STOP or timeout."""
+        deadline = time.monotonic() + timeout_s
+        while not self.stop_requested:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            msg = self.bus.recv(min(left, 0.1))
+            if msg is None:
+                continue
+            r = self.rx.receive_message(msg)
+            if isinstance(r, dbc.BenchControl):
+                if r.bench_command is dbc.BenchCommand.START:
+                    return True
+                if r.bench_command is dbc.BenchCommand.STOP:
+                    return False
+        return False
+
+    def _await_answer(self, seq: int, deadline: float, spin: bool) -> dbc.BrakeCmd | None:
+        """Receive until BrakeCmd ``seq`` has come or the deadline passes; frames other
+        than the answer are handled on the way (a newer or older command is kept too)."""
+        while not self.stop_requested:
+            p = self._pending
+            if p is not None and p.seq == seq and not spin:
+                return p
+            now = time.monotonic()
+            left = deadline - now
+            if left <= 0:
+                break
+            if spin and left < SPIN_S:
+                msg = self.bus.recv(0)  # spin: poll without sleeping up to the deadline
+            else:
+                msg = self.bus.recv(left - SPIN_S if spin else left)
+            if msg is not None:
+                self._handle(msg)
+        p = self._pending
+        return p if p is not None and p.seq == seq else None
+
+    # -- the loop -------------------------------------------------------------------------
+
+    def _send(self, frame: Any) -> None:
+        self.bus.send(dbc.to_message(*self.codec.encode(frame)))
+
+    def run(self) -> PlantCounters:
+        plant, cfg, c = self.plant, self.cfg, self.counters
+        T = cfg.period_s
+        st = plant.initial()
+        request = st.brake_nm
+        no_cmd_for = 0
+        t0 = time.monotonic()
+        for k in range(self.n_max):
+            if self.stop_requested:
+                break
+            st, meas = plant.measure(st, *self.noise[k])
+            seq = k & 0xFFFF
+            ctr = k & 0xF
+            status = dbc.SensorStatus.OK if meas.status == SensorStatus.OK else dbc.SensorStatus.DROPOUT
+            self._send(dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps))
+            self._send(dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm))
+            before = self._cmds_received
+            late = False
+            if self.mode == "lockstep":
+                cmd = self._await_answer(seq, time.monotonic() + self.cmd_timeout_s, spin=False)
+                if cmd is None:
+                    c.lost += 1
+            else:
+                deadline = t0 + (k + 1) * T
+                answer = self._await_answer(seq, deadline, spin=True)
+                if time.monotonic() > deadline + T:
+                    c.late_periods += 1  # this node fell a whole period behind its clock
+                fresh = self._cmds_received > before
+                cmd = self._pending if fresh else None  # the newest command, whichever period it answers
+                if answer is None:
+                    late = fresh
+                    c.late += fresh
+                    c.lost += not fresh
+            received = cmd is not None
+            no_cmd_for = 0 if received else no_cmd_for + 1
+            fallback = no_cmd_for >= self.cmd_loss_limit or (cmd is not None and cmd.ecu_mode is dbc.EcuMode.FALLBACK)
+            if fallback:
+                request = meas.brake_demand_nm  # conventional braking: the driver's demand alone
+                c.fallback_periods += 1
+            elif cmd is not None:
+                request = cmd.brake_torque_req
+            new, res = plant.advance(st, request)
+            r_w = cfg.vehicle.r_w
+            self.rows.append((
+                float(seq), plant.t(st), r_w * st.x1, st.x1, st.x2, plant.slip(st), plant.mu(st), res.mu_peak,
+                st.distance_m, meas.omega_w_radps, meas.v_ref_mps, meas.brake_demand_nm, request,
+                res.brake_mean_nm, float(res.substeps), float(received), float(late),
+            ))  # fmt: skip
+            if k % TRUTH_EVERY == 0:
+                self._send(dbc.PlantTruth(r_w * st.x1, st.x2, plant.slip(st), res.mu_peak, res.brake_mean_nm))
+            c.periods += 1
+            st = new
+            if plant.speed_mps(st) < self.stop_speed:
+                self.stopped = True
+                break
+        return c
+
+    def record(self, path: Path) -> None:
+        """Write the ground truth of every period so far (also after an interruption)."""
+        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(RECORD_COLUMNS))
+        np.savez(path, **{name: data[:, i] for i, name in enumerate(RECORD_COLUMNS)}, stopped=self.stopped)
+
+
+def build_parser(prog: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", required=True, help="a built-in scenario name or a path")
+    p.add_argument("--interface", help="python-can interface (socketcan, remote, virtual, ...); default: python-can's config")
+    p.add_argument("--channel", help="channel (vcan0, 127.0.0.1:PORT, ...); default: python-can's config")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
+    p.add_argument("--record", type=Path, help="write the per-period ground truth here (.npz)")
+    p.add_argument("--wait-start", action="store_true", help="wait for BenchControl START before the first period")
+    p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for START")
+    p.add_argument("--cmd-timeout", type=float, default=0.1, help="lockstep: seconds to wait for each BrakeCmd")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser("abs-plant").parse_args(argv)
+    try:
+        doc = load(args.scenario)
+        cfg = plant_config(doc)
+        run = read_run(doc)
+    except ScenarioError as exc:
+        print(f"abs-plant: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        bus = dbc.open_bus(args.interface, args.channel)
+    except dbc.BusOpenError as exc:
+        print(f"abs-plant: error: {exc}", file=sys.stderr)
+        return 2
+    node = PlantNode(cfg, bus, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps, mode=args.mode,
+                     seed=args.seed, cmd_timeout_s=args.cmd_timeout)  # fmt: skip
+
+    def stop(signum: int, frame: Any) -> None:
+        node.stop_requested = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(f"abs-plant: ready on {bus.channel_info} ({args.mode})", flush=True)
+    status = 0
+    try:
+        if args.wait_start and not node.wait_start(args.start_timeout):
+            print("abs-plant: no START from the bench; stopping", file=sys.stderr)
+            return 3
+        c = node.run()
+        print(f"abs-plant: {c.periods} periods, {c.lost} commands lost, {c.late} late, {c.rejected} rejected, "
+              f"{c.unknown_ids} unknown IDs, {c.late_periods} late periods", flush=True)  # fmt: skip
+    except can.CanError as exc:
+        print(f"abs-plant: error: bus failed: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        if args.record:
+            node.record(args.record)
+        bus.shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

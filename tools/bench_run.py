@@ -1,0 +1,189 @@
+"""``abs-bench run``'s orchestration: hub, capture, the two node processes, the join.
+
+Order: the hub (remote transport only), the capture on its own bus connection, the ECU,
+the plant (waiting for the bench's START), then BenchControl START. The plant ends the
+run at the scenario's stop or end time; then BenchControl STOP ends the ECU. Whatever
+happens (a node failing, Ctrl-C, SIGTERM) every child is stopped, the capture is
+flushed and closed, and the results are written from what the nodes recorded.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import dbc
+from ecu.config import ecu_config
+from plant_emulator.config import plant_config
+from scenarios.common import read_run
+from scenarios.reader import Document
+
+from .capture import Capture
+from .errors import BenchError
+from .join import join, load_record
+from .report import write_results
+from .transport import Hub, Transport
+
+READY_TIMEOUT_S = 20.0
+
+
+@dataclass
+class NodeProcess:
+    """A node started as its own process, its output in ``DIR/<name>.txt``."""
+
+    name: str
+    argv: list[str]
+    out: Path
+    proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> "NodeProcess":
+        self._fh = open(self.out, "wb")
+        self.proc = subprocess.Popen(self.argv, stdout=self._fh, stderr=subprocess.STDOUT)
+        return self
+
+    def text(self) -> str:
+        try:
+            return self.out.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if "ready on" in self.text():
+                return
+            if self.proc is not None and self.proc.poll() is not None:
+                raise BenchError(f"{self.name} exited at start: {self.last_line()}")
+            time.sleep(0.02)
+        raise BenchError(f"{self.name} was not ready within {timeout_s:g} s")
+
+    def last_line(self) -> str:
+        lines = [ln for ln in self.text().splitlines() if ln.strip()]
+        return lines[-1] if lines else "(no output)"
+
+    def wait(self, timeout_s: float | None) -> int | None:
+        assert self.proc is not None
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self) -> int:
+        """SIGTERM (the node writes its record and exits), then SIGKILL if it hangs."""
+        if self.proc is None:
+            return 0
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._fh.close()
+        return int(self.proc.returncode)
+
+
+@dataclass
+class BenchResult:
+    summary: dict[str, Any]
+    statuses: dict[str, int]
+    interrupted: bool
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        return self.interrupted or any(s != 0 for s in self.statuses.values())
+
+
+def _bench_send(bus: Any, command: dbc.BenchCommand, mode: dbc.BenchMode, seq: int) -> None:
+    codec = dbc.get_codec()
+    bus.send(dbc.to_message(*codec.encode(dbc.BenchControl(command, mode, seq & 0xFF, 0))))
+
+
+def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capture_format: str = ".log",
+              seed: int = 0, cmd_timeout_s: float = 0.1) -> BenchResult:  # fmt: skip
+    """Run the scenario over the bus and write trace, params, summary, figure and capture."""
+    pcfg, ecfg, run = plant_config(doc), ecu_config(doc), read_run(doc)  # refuse a bad scenario first
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("plant.npz", "ecu.npz"):
+        (out / stale).unlink(missing_ok=True)
+    interrupted = False
+    notes: list[str] = []
+    statuses: dict[str, int] = {}
+    nodes: list[NodeProcess] = []
+    hub = capture = None
+
+    def on_term(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
+    try:
+        if transport.interface == "remote" and not transport.channel:
+            hub = Hub(out / "hub.txt").start()
+            transport = Transport("remote", hub.channel, transport.reason)
+        bus_args = ["--interface", transport.interface, "--channel", transport.channel]
+        capture = Capture(out / f"capture{capture_format}", transport.bus_kwargs())
+        bench_bus = capture.bus  # the bench sends on its capture connection: one hub client fewer
+        scenario = str(doc.path)
+        ecu = NodeProcess("abs-ecu", [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args,
+                                      "--record", str(out / "ecu.npz")], out / "ecu.txt").start()  # fmt: skip
+        nodes.append(ecu)
+        ecu.wait_ready()
+        plant = NodeProcess("abs-plant", [sys.executable, "-m", "plant_emulator.node", "--scenario", scenario,
+                                          *bus_args, "--mode", mode, "--seed", str(seed), "--wait-start",
+                                          "--cmd-timeout", str(cmd_timeout_s), "--record", str(out / "plant.npz")],
+                            out / "plant.txt").start()  # fmt: skip
+        nodes.append(plant)
+        plant.wait_ready()
+        bmode = dbc.BenchMode.LOCKSTEP if mode == "lockstep" else dbc.BenchMode.REALTIME
+        _bench_send(bench_bus, dbc.BenchCommand.START, bmode, 1)
+        # Real time takes the scenario's duration; lockstep over a slow bus may take longer.
+        budget = run.end_time_s * (3.0 if mode == "realtime" else 60.0) + 30.0
+        status = plant.wait(budget)
+        if status is None:
+            notes.append(f"abs-plant did not finish within {budget:.0f} s")
+        _bench_send(bench_bus, dbc.BenchCommand.STOP, bmode, 2)
+        if ecu.wait(5.0) is None:
+            notes.append("abs-ecu did not stop on BenchControl STOP")
+    except KeyboardInterrupt:
+        interrupted = True
+        notes.append("interrupted: every node stopped, the capture closed")
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        for node in reversed(nodes):
+            statuses[node.name] = node.stop()
+        if capture is not None:
+            capture.stop()
+        if hub is not None:
+            hub.stop()
+    for node in nodes:
+        if statuses.get(node.name, 0) not in (0, -signal.SIGTERM):
+            notes.append(f"{node.name} failed (status {statuses[node.name]}): {node.last_line()}")
+    if interrupted:
+        # A node stopped by our SIGTERM is not a failure of the node.
+        statuses = {k: (0 if v == -signal.SIGTERM else v) for k, v in statuses.items()}
+    plant_rec = load_record(out / "plant.npz", "plant")
+    ecu_rec = load_record(out / "ecu.npz", "ECU")
+    cols = join(plant_rec, ecu_rec)
+    stopped = bool(plant_rec.get("stopped", False))
+    extra = {"transport": {"interface": transport.interface, "channel": transport.channel, "why": transport.reason},
+             "mode": mode, "capture": str(out / f"capture{capture_format}"), "node_status": statuses, "notes": notes}  # fmt: skip
+    extra.update(_capture_checks(out / f"capture{capture_format}"))
+    summary = write_results(out, doc.name, cols, pcfg, ecfg, stopped, extra)
+    return BenchResult(summary, statuses, interrupted, notes)
+
+
+def _capture_checks(path: Path) -> dict[str, Any]:
+    """The capture's own checks (pairing, sequence, CRC), where the analysis module is there."""
+    try:
+        from .capture_analysis import check_capture, read_capture
+    except ImportError:
+        return {}
+    report = check_capture(read_capture(path))
+    as_dict = report._asdict() if hasattr(report, "_asdict") else getattr(report, "__dict__", {})
+    return {"capture_check": {k: v for k, v in as_dict.items() if isinstance(v, (int, float, bool, str, list, dict))}}

@@ -1,0 +1,47 @@
+"""``abs-bench run``: the bench over a bus, ECU and plant emulator as separate processes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from scenarios.reader import builtin_names, load
+
+from ..transport import choose
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run a scenario on the CAN bench (plant and ECU processes)",
+                       description="Start the hub if needed, the ECU and the plant as processes, record every "
+                                   "frame, and write trace.csv, params.json, summary.json, figure.png and the "
+                                   "capture into --out.")  # fmt: skip
+    p.add_argument("--scenario", required=True, help=f"a built-in name ({', '.join(builtin_names())}) or a path")
+    p.add_argument("--interface", choices=("socketcan", "remote", "virtual"),
+                   help="default: socketcan on vcan0 when present, else the remote hub")  # fmt: skip
+    p.add_argument("--channel", help="vcan0 for socketcan; HOST:PORT of a running hub for remote (default: start one)")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--format", choices=(".log", ".asc", ".blf"), default=".log", help="capture format (candump .log by default)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
+    p.add_argument("--cmd-timeout", type=float, default=0.1, help="lockstep: seconds the plant waits for each BrakeCmd")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bench_run import run_bench  # heavy imports (matplotlib) only when run
+
+    doc = load(args.scenario)
+    transport = choose(args.interface, args.channel)
+    if transport.interface == "virtual":
+        from ..errors import BenchError
+
+        raise BenchError("interface virtual works in one process only; abs-bench run starts processes (use remote)")
+    print(f"abs-bench run: {transport.reason}", flush=True)
+    result = run_bench(doc, transport, mode=args.mode, out=args.out, capture_format=args.format, seed=args.seed,
+                       cmd_timeout_s=args.cmd_timeout)  # fmt: skip
+    print(json.dumps(result.summary, indent=2))
+    for note in result.notes:
+        print(f"abs-bench run: {note}")
+    print(f"results in {args.out}/ (trace.csv, params.json, summary.json, figure.png, capture{args.format})")
+    return 1 if result.failed else 0
