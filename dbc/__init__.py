@@ -5,6 +5,7 @@ See ``dbc/README.md`` for the message table, the E2E data IDs and the rejection 
 """
 
 from .bus import BusOpenError, open_bus
+from .record import RowRecorder, read_record
 from .codec import (
     Codec,
     MessageSpec,
@@ -38,6 +39,8 @@ from .messages import (
 
 __all__ = [
     "BusOpenError",
+    "RowRecorder",
+    "read_record",
     "open_bus",
     "DBC_PATH",
     "MESSAGE_TYPES",

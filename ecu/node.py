@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
+import math
 
 import dbc
 from scenarios.reader import ScenarioError, load
@@ -74,7 +74,8 @@ class EcuNode:
         self.last_out: Any = None
         self.handled = 0
         self.tx_counter = 0  # BrakeCmd's own alive counter (E2E P2: one step per frame sent)
-        self.rows: list[tuple[float, ...]] = []
+        self.recorder: dbc.RowRecorder | None = None
+        self.rows: list[tuple[float, ...]] = []  # kept in memory when there is no recorder (tests)
         self.stop_requested = False
 
     # -- frames -----------------------------------------------------------------------------
@@ -128,8 +129,8 @@ class EcuNode:
         if k % STATUS_EVERY == 0:
             self._send_status(out.mode)
         self.handled += 1
-        self.rows.append((
-            float(ws.seq), k * cfg.period_s, y, inp.v_ref_mps if inp.v_ref_mps is not None else np.nan,
+        (self.recorder.append if self.recorder is not None else self.rows.append)((
+            float(ws.seq), k * cfg.period_s, y, inp.v_ref_mps if inp.v_ref_mps is not None else math.nan,
             ws.brake_demand, out.brake_torque_nm, out.slip_target, out.s, out.slip_est, out.estimate.x1 * self.r_w,
             out.estimate.x1, out.k_gain, float(out.saturated), float(out.mode), (time.perf_counter() - t_rx) * 1e6,
         ))  # fmt: skip
@@ -177,12 +178,14 @@ class EcuNode:
             idle_since = time.monotonic()
             self.handle(msg)
 
-    def record(self, path: Path) -> None:
-        """Write what the ECU computed each period (its 'measurement' log, as a calibration
-        tool's DAQ list would record it)."""
-        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(RECORD_COLUMNS))
-        np.savez(path, **{name: data[:, i] for i, name in enumerate(RECORD_COLUMNS)},
-                 rejections=np.array(sorted(self.rejections.items()), dtype=object), timeouts=self.timeouts)  # fmt: skip
+    def record_to(self, path: Path) -> None:
+        """Append what the ECU computes each period to ``path`` (its measurement log, as a
+        calibration tool's DAQ list records it)."""
+        self.recorder = dbc.RowRecorder(path, RECORD_COLUMNS)
+
+    def close_record(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close(rejections=dict(self.rejections), timeouts=self.timeouts, handled=self.handled)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -190,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", required=True, help="a built-in scenario name or a path")
     p.add_argument("--interface", help="python-can interface; default: python-can's config (CAN_INTERFACE, config file)")
     p.add_argument("--channel", help="channel; default: python-can's config (CAN_CHANNEL, config file)")
-    p.add_argument("--record", type=Path, help="write what the ECU computed each period here (.npz)")
+    p.add_argument("--record", type=Path, help="append what the ECU computes each period here (raw .f64 + .json header)")
     p.add_argument("--max-idle", type=float, help="exit after this many seconds without any frame")
     args = p.parse_args(argv)
     try:
@@ -204,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2
     node = EcuNode(cfg, bus)
+    if args.record:
+        node.record_to(args.record)
 
     def stop(signum: int, frame: Any) -> None:
         node.stop_requested = True
@@ -218,8 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"abs-ecu: error: bus failed: {exc}", file=sys.stderr)
         status = 1
     finally:
-        if args.record:
-            node.record(args.record)
+        node.close_record()
         bus.shutdown()
     rej = ", ".join(f"{k} {v}" for k, v in sorted(node.rejections.items())) or "none"
     print(f"abs-ecu: {node.handled} periods handled, rejected: {rej}, timeouts {node.timeouts}", flush=True)

@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
 import dbc
 from scenarios.common import read_run
@@ -82,7 +81,8 @@ class PlantNode:
         self.codec = dbc.get_codec()
         self.rx = self.codec.receiver(accept=(dbc.BrakeCmd, dbc.BenchControl))
         self.counters = PlantCounters()
-        self.rows: list[tuple[float, ...]] = []
+        self.recorder: dbc.RowRecorder | None = None
+        self.rows: list[tuple[float, ...]] = []  # kept in memory when there is no recorder (tests)
         self.stop_requested = False
         self.stopped = False  # the run ended below the stop speed (not at the end time)
         self._pending: dbc.BrakeCmd | None = None  # the newest BrakeCmd received
@@ -193,7 +193,7 @@ class PlantNode:
                 request = cmd.brake_torque_req
             new, res = plant.advance(st, request)
             r_w = cfg.vehicle.r_w
-            self.rows.append((
+            (self.recorder.append if self.recorder is not None else self.rows.append)((
                 float(seq), plant.t(st), r_w * st.x1, st.x1, st.x2, plant.slip(st), plant.mu(st), res.mu_peak,
                 st.distance_m, meas.omega_w_radps, meas.v_ref_mps, meas.brake_demand_nm, request,
                 res.brake_mean_nm, float(res.substeps), float(received), float(late),
@@ -207,10 +207,16 @@ class PlantNode:
                 break
         return c
 
-    def record(self, path: Path) -> None:
-        """Write the ground truth of every period so far (also after an interruption)."""
-        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(RECORD_COLUMNS))
-        np.savez(path, **{name: data[:, i] for i, name in enumerate(RECORD_COLUMNS)}, stopped=self.stopped)
+    def record_to(self, path: Path) -> None:
+        """Append the ground truth of every period to ``path`` as it is computed."""
+        self.recorder = dbc.RowRecorder(path, RECORD_COLUMNS)
+
+    def close_record(self) -> None:
+        if self.recorder is not None:
+            c = self.counters
+            self.recorder.close(stopped=self.stopped, periods=c.periods, lost=c.lost, late=c.late,
+                                rejected=c.rejected, unknown_ids=c.unknown_ids, late_periods=c.late_periods,
+                                fallback_periods=c.fallback_periods, rejections=c.rejections)  # fmt: skip
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
@@ -220,7 +226,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--channel", help="channel (vcan0, 127.0.0.1:PORT, ...); default: python-can's config")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
-    p.add_argument("--record", type=Path, help="write the per-period ground truth here (.npz)")
+    p.add_argument("--record", type=Path, help="append the per-period ground truth here (raw .f64 + .json header)")
     p.add_argument("--wait-start", action="store_true", help="wait for BenchControl START before the first period")
     p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for START")
     p.add_argument("--cmd-timeout", type=float, default=0.1, help="lockstep: seconds to wait for each BrakeCmd")
@@ -249,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    if args.record:
+        node.record_to(args.record)
     print(f"abs-plant: ready on {bus.channel_info} ({args.mode})", flush=True)
     status = 0
     try:
@@ -262,8 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"abs-plant: error: bus failed: {exc}", file=sys.stderr)
         status = 1
     finally:
-        if args.record:
-            node.record(args.record)
+        node.close_record()
         bus.shutdown()
     return status
 

@@ -110,7 +110,7 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
     """Run the scenario over the bus and write trace, params, summary, figure and capture."""
     pcfg, ecfg, run = plant_config(doc), ecu_config(doc), read_run(doc)  # refuse a bad scenario first
     out.mkdir(parents=True, exist_ok=True)
-    for stale in ("plant.npz", "ecu.npz"):
+    for stale in ("plant.f64", "plant.json", "ecu.f64", "ecu.json"):
         (out / stale).unlink(missing_ok=True)
     interrupted = False
     notes: list[str] = []
@@ -131,12 +131,12 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         bench_bus = capture.bus  # the bench sends on its capture connection: one hub client fewer
         scenario = str(doc.path)
         ecu = NodeProcess("abs-ecu", [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args,
-                                      "--record", str(out / "ecu.npz")], out / "ecu.txt").start()  # fmt: skip
+                                      "--record", str(out / "ecu.f64")], out / "ecu.txt").start()  # fmt: skip
         nodes.append(ecu)
         ecu.wait_ready()
         plant = NodeProcess("abs-plant", [sys.executable, "-m", "plant_emulator.node", "--scenario", scenario,
                                           *bus_args, "--mode", mode, "--seed", str(seed), "--wait-start",
-                                          "--cmd-timeout", str(cmd_timeout_s), "--record", str(out / "plant.npz")],
+                                          "--cmd-timeout", str(cmd_timeout_s), "--record", str(out / "plant.f64")],
                             out / "plant.txt").start()  # fmt: skip
         nodes.append(plant)
         plant.wait_ready()
@@ -167,12 +167,14 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
     if interrupted:
         # A node stopped by our SIGTERM is not a failure of the node.
         statuses = {k: (0 if v == -signal.SIGTERM else v) for k, v in statuses.items()}
-    plant_rec = load_record(out / "plant.npz", "plant")
-    ecu_rec = load_record(out / "ecu.npz", "ECU")
+    plant_rec, plant_meta = load_record(out / "plant.f64", "plant")
+    ecu_rec, ecu_meta = load_record(out / "ecu.f64", "ECU", required=False)
     cols = join(plant_rec, ecu_rec)
-    stopped = bool(plant_rec.get("stopped", False))
+    stopped = bool(plant_meta.get("stopped", False))
     extra = {"transport": {"interface": transport.interface, "channel": transport.channel, "why": transport.reason},
-             "mode": mode, "capture": str(out / f"capture{capture_format}"), "node_status": statuses, "notes": notes}  # fmt: skip
+             "mode": mode, "capture": str(out / f"capture{capture_format}"), "node_status": statuses, "notes": notes,
+             "plant_counters": {k: v for k, v in plant_meta.items() if k != "columns"},
+             "ecu_counters": {k: v for k, v in ecu_meta.items() if k != "columns"}}  # fmt: skip
     extra.update(_capture_checks(out / f"capture{capture_format}"))
     summary = write_results(out, doc.name, cols, pcfg, ecfg, stopped, extra)
     return BenchResult(summary, statuses, interrupted, notes)

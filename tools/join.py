@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dbc import read_record
+
 from .errors import BenchError
 
 PLANT_COLUMNS = ("t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "mu", "mu_peak_road", "distance_m",
@@ -32,11 +34,14 @@ def unwrap16(seq: np.ndarray) -> np.ndarray:
     return np.concatenate(([int(seq[0])], int(seq[0]) + np.cumsum(d)))
 
 
-def load_record(path: Path, who: str) -> dict[str, np.ndarray]:
+def load_record(path: Path, who: str, required: bool = True) -> tuple[dict[str, np.ndarray], dict]:
+    """A node's record (columns, metadata); a missing ECU record is empty when not required
+    (an ECU killed before its first period), a missing plant record is an error."""
     try:
-        with np.load(path, allow_pickle=True) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
+        return read_record(path)
+    except (OSError, ValueError, KeyError) as exc:
+        if not required:
+            return {}, {}
         raise BenchError(f"{path}: the {who}'s record is missing or unreadable ({exc})") from None
 
 
