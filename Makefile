@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/abs-bench sim --scenario $(SCENARIO) --out $(OUT)
+	$(VENV)/bin/abs-bench run --scenario $(SCENARIO) --out $(OUT)
 
 test: $(STAMP)
 	$(PY) -m pytest

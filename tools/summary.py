@@ -55,7 +55,8 @@ def summarise(cols: dict[str, np.ndarray], *, period_s: float, phi: float, mu_p:
     # With drag c = C_v / M_v: dv/dx = -(mu g + c v^2) / v integrates to ln(1 + c v0^2 / (mu g)) / (2 c).
     c = drag_per_mass
     limit_drag = math.log1p(c * v0 * v0 / (mu_p * g)) / (2.0 * c) if c > 0 else limit
-    sat = cols["brake_torque_cmd_nm"] >= T_max - 1e-9
+    active = cols["mode"] == 1 if "mode" in cols else np.ones(len(t), dtype=bool)
+    sat = (cols["brake_torque_cmd_nm"] >= T_max - 1e-9) & active  # the controller asked for all there is
     return {
         "stopped": stopped,
         "stop_time_s": end_t if stopped else None,
@@ -72,6 +73,8 @@ def summarise(cols: dict[str, np.ndarray], *, period_s: float, phi: float, mu_p:
         "slip_error_max": float(err.max()) if err.size else None,
         "slip_error_note": f"true |slip - target| once each target is settled (within {SETTLE_TOLERANCE}), while v >= {TRACKING_MIN_SPEED_MPS} m/s; reached_s: |s| <= phi (the boundary layer, eq. 22)",
         "time_at_torque_limit_s": float(sat.sum() * period_s),
+        "time_abs_active_s": float(active.sum() * period_s),
+        "time_handed_to_driver_s": float((~active).sum() * period_s),  # passive below the ECU's minimum speed
         "physical_limit_stop_distance_m": limit,
         "stop_distance_ratio": (end_dist / limit) if stopped and limit > 0 else None,
         "physical_limit_with_drag_m": limit_drag,

@@ -20,7 +20,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", choices=("socketcan", "remote", "virtual"),
                    help="default: socketcan on vcan0 when present, else the remote hub")  # fmt: skip
     p.add_argument("--channel", help="vcan0 for socketcan; HOST:PORT of a running hub for remote (default: start one)")
-    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--mode", choices=("realtime", "lockstep"),
+                   help="default: realtime on socketcan; lockstep on the remote hub, whose round trip "
+                        "(p99 above 1 ms here) cannot hold a 1 ms period")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--format", choices=(".log", ".asc", ".blf"), default=".log", help="capture format (candump .log by default)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
@@ -37,8 +39,9 @@ def run(args: argparse.Namespace) -> int:
         from ..errors import BenchError
 
         raise BenchError("interface virtual works in one process only; abs-bench run starts processes (use remote)")
-    print(f"abs-bench run: {transport.reason}", flush=True)
-    result = run_bench(doc, transport, mode=args.mode, out=args.out, capture_format=args.format, seed=args.seed,
+    mode = args.mode or ("realtime" if transport.interface == "socketcan" else "lockstep")
+    print(f"abs-bench run: {transport.reason}; mode {mode}{'' if args.mode else ' (default for this transport)'}", flush=True)
+    result = run_bench(doc, transport, mode=mode, out=args.out, capture_format=args.format, seed=args.seed,
                        cmd_timeout_s=args.cmd_timeout)  # fmt: skip
     print(json.dumps(result.summary, indent=2))
     for note in result.notes:
