@@ -71,15 +71,18 @@ def _schedule(c: Section) -> SlipSchedule:
     return SlipSchedule(tuple(steps))
 
 
-def _observer(doc: Document, params: SlidingControllerParams) -> tuple[str, Observer]:
+def _observer(doc: Document, params: SlidingControllerParams) -> tuple[str, Observer, float]:
+    """The feedback (default: the sliding observer, as an ABS measures wheel speed only)
+    and the factor of the observers' first x1 guess over the first wheel speed."""
     o = doc.section("observer")
-    kind = o.choice("feedback", FEEDBACKS, "state")
+    kind = o.choice("feedback", FEEDBACKS, "sliding")
+    guess = o.number("initial_speed_factor", 1.0, positive=True, max=2.0)
     if kind == "state":
         o.done()
-        return kind, StateFeedback()
+        return kind, StateFeedback(), guess
     from . import observers_config  # the observers' own parameters
 
-    return kind, observers_config.build(kind, o, params)
+    return kind, observers_config.build(kind, o, params, read_vehicle(doc)), guess
 
 
 def ecu_config(doc: Document) -> EcuConfig:
@@ -90,7 +93,7 @@ def ecu_config(doc: Document) -> EcuConfig:
     params = controller_params(doc, c)
     schedule = _schedule(c)
     c.done()
-    kind, observer = _observer(doc, params)
+    kind, observer, guess = _observer(doc, params)
     e = doc.section("ecu")
     ecu_params = EcuParams(
         period_s=run.period_s,
@@ -103,7 +106,6 @@ def ecu_config(doc: Document) -> EcuConfig:
     # counter cannot see is always caught by the timeout.
     timeout = e.integer("wheel_speed_timeout_periods", 10, min=1, max=15)
     recovery = e.integer("recovery_periods", 5, min=1, max=1000)
-    guess = e.number("initial_speed_guess_factor", 1.0, positive=True, max=2.0)
     e.done()
     core = EcuCore(ecu_params, SlidingController(params), observer)
     return EcuConfig(core, kind, run.period_s, guess, timeout, recovery)

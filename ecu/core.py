@@ -66,6 +66,7 @@ class EcuState(NamedTuple):
     controller: ControllerState
     observer: Any
     applied_nm: float  # the request sent last period: the torque the observer assumes
+    estimate: Estimate  # the last estimate, held while the sensor cannot be read
 
 
 class EcuOutput(NamedTuple):
@@ -88,13 +89,17 @@ class EcuCore:
         self.observer = observer
 
     def initial(self, y0: float, x1_0: float, applied_nm: float = 0.0) -> EcuState:
-        return EcuState(0, ControllerState(), self.observer.initial(y0, x1_0), applied_nm)
+        return EcuState(0, ControllerState(), self.observer.initial(y0, x1_0), applied_nm, Estimate(x1_0, y0))
 
     def step(self, st: EcuState, inp: EcuInput) -> tuple[EcuState, EcuOutput]:
         p = self.p
         t = st.k * p.period_s
         x1_ref = inp.v_ref_mps / p.r_w if inp.v_ref_mps is not None else None
-        obs, est = self.observer.step(st.observer, inp.omega_w_radps, -st.applied_nm, x1_ref)
+        if inp.sensor_ok:
+            obs, est = self.observer.step(st.observer, inp.omega_w_radps, -st.applied_nm, x1_ref)
+        else:  # no wheel speed to trust: the model alone carries the estimate
+            obs = self.observer.predict(st.observer, -st.applied_nm)
+            est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
         lam_d = p.target.at(t)
         demand = inp.brake_demand_nm if inp.brake_demand_nm > 0.0 else 0.0
         ctrl, out = self.controller.step(st.controller, est.x1, est.x2, lam_d, 0.0, demand)
@@ -104,5 +109,5 @@ class EcuCore:
             mode, torque, ctrl = EcuMode.PASSIVE, demand, ControllerState()
         else:
             mode, torque = EcuMode.ABS_ACTIVE, out.brake_torque_nm
-        new = EcuState(st.k + 1, ctrl, obs, torque)
+        new = EcuState(st.k + 1, ctrl, obs, torque, est)
         return new, EcuOutput(torque, mode, est, out.slip, lam_d, out.s, out.k, out.saturated)

@@ -13,11 +13,11 @@ with x = (x1, x2) = (w_v, w_w) [rad/s], f + g u the nominal model of eq. (27)
 Here it runs as the usual predict/update pair once per ECU period T:
 
 * predict: the mean is carried over T by RK4 on the nominal model (one step at road speeds,
-  where |tr F| T < 0.1; more substeps when the wheel mode gets stiff at low speed, since
+  where |tr F| T is about 0.1; more substeps when the wheel mode gets stiff at low speed, since
   tr F ~ -b2N dmu/dlambda / x1). The covariance is carried by P <- Phi P Phi^T + Q T with
   Phi = expm(F T) in closed form for 2x2 matrices (Cayley-Hamilton): exact for the
   linearisation, never unstable where F is stable (a 2nd-order series I + F T + (F T)^2/2
-  grows for F T < -2, which happens below ~4 rad/s), and it costs about what the series
+  grows for F T < -2, which happens below ~5 rad/s), and it costs about what the series
   does. Q T is the first term of Van Loan's integral; the neglected terms are O(|F T|) ~ 5 %
   of it at road speeds, less than anyone knows Q.
 * update: the scalar measurement y with noise variance R. With H = [0 1] the gain is
@@ -83,7 +83,7 @@ class EkfParams:
     period_s: float = 1e-3
     min_speed_radps: float = 1.0
     max_speed_radps: float = 1000.0
-    max_substeps: int = 8
+    max_substeps: int = 16
     p_max: float = 1e6
 
     def __post_init__(self) -> None:
@@ -144,8 +144,9 @@ class ExtendedKalmanFilter:
             # Slip undefined (eq. 3): no model, Phi = I; the wheel is tracked by the update.
             return EkfState(x1, x2, min(P11 + p.q11 * T, p.p_max), P12, min(P22 + p.q22 * T, p.p_max))
         F11, F12, F21, F22 = m.jacobian(x1, x2)
-        # Mean: RK4; substeps keep h |tr F| <= 1 (RK4 is stable to 2.78 on the real axis).
-        n = int(abs(F11 + F22) * T) + 1
+        # Mean: RK4; substeps keep h |tr F| <= 0.5 (RK4 is stable to 2.78 on the real axis,
+        # accurate to ~1e-4 of the fast transient at 0.5). One substep above ~20 rad/s.
+        n = int(2.0 * abs(F11 + F22) * T) + 1
         if n > p.max_substeps:
             n = p.max_substeps
         h = T / n

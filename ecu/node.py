@@ -33,12 +33,14 @@ from scenarios.reader import ScenarioError, load
 
 from .config import EcuConfig, ecu_config
 from .core import EcuInput, EcuMode, EcuState
+from .observer import internals
 
 STATUS_EVERY = 10  # EcuStatus and EcuDiag every 10 periods (10 ms at 1 ms)
 
 RECORD_COLUMNS = (
     "seq", "t_s", "omega_w_meas_radps", "v_ref_mps", "brake_demand_nm", "brake_torque_cmd_nm", "slip_target",
-    "s", "slip_est", "v_est_mps", "omega_v_est_radps", "k_gain", "saturated", "mode", "handle_us",
+    "s", "slip_est", "v_est_mps", "omega_v_est_radps", "k_gain", "saturated", "mode", "omega_w_est_radps", "P11", "P12", "P22",
+    "mu_p_est", "handle_us",
 )  # fmt: skip
 
 _REASON_FLAG = {
@@ -132,7 +134,9 @@ class EcuNode:
         (self.recorder.append if self.recorder is not None else self.rows.append)((
             float(ws.seq), k * cfg.period_s, y, inp.v_ref_mps if inp.v_ref_mps is not None else math.nan,
             ws.brake_demand, out.brake_torque_nm, out.slip_target, out.s, out.slip_est, out.estimate.x1 * self.r_w,
-            out.estimate.x1, out.k_gain, float(out.saturated), float(out.mode), (time.perf_counter() - t_rx) * 1e6,
+            out.estimate.x1, out.k_gain, float(out.saturated), float(out.mode), out.estimate.x2,
+            *internals(self.state.observer),
+            (time.perf_counter() - t_rx) * 1e6,
         ))  # fmt: skip
 
     def _send_status(self, mode: EcuMode) -> None:

@@ -34,6 +34,22 @@ class Observer(Protocol[S]):
         state-feedback 'observer' uses it."""
         ...
 
+    def predict(self, state: S, u: float) -> S:
+        """Advance one period without a measurement (sensor drop-out, a rejected frame)."""
+        ...
+
+
+def internals(state: object) -> tuple[float, float, float, float]:
+    """(P11, P12, P22, mu_p) of an observer's state for the trace, NaN where it has none:
+    the EKF's covariance of (x1, x2) (Fig. 7 f); the sliding observer's road-peak estimate."""
+    nan = float("nan")
+    if state is None:
+        return nan, nan, nan, nan
+    mu_p = getattr(state, "mu_p", None)
+    if mu_p is not None:
+        return nan, nan, nan, mu_p
+    return getattr(state, "P11", nan), getattr(state, "P12", nan), getattr(state, "P22", nan), nan
+
 
 class StateFeedback:
     """Full state feedback (Figs. 5 and 6): x1 from a reference speed sensor, x2 measured."""
@@ -45,3 +61,6 @@ class StateFeedback:
         if x1_ref is None:
             raise ValueError("state feedback needs a reference vehicle speed")
         return None, Estimate(x1_ref, y)
+
+    def predict(self, state: None, u: float) -> None:
+        return None

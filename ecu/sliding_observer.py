@@ -26,7 +26,7 @@ gives, on the surface, de1/dt = -b1N d + (b1N/b2N) v_eq = 0: x1_hat integrates t
 deceleration b1N mu_road, reconstructed from the wheel, and the mu-model error drops out.
 But the same cancellation removes every trace of x1 from the x1 equation: e1 is constant on
 the surface, so an initial error never decays (and its relative size grows as the car
-slows). Any other k1 leaves de1/dt = c d with c = b1N + k1 b2N / k2, which does correct e1
+slows). Any other k1 leaves de1/dt = -c d with c = b1N + k1 b2N / k2, which does correct e1
 through the curve (d depends on lambda_hat, hence on x1_hat) but settles where
 mu_hat(lambda_hat) = mu_road(lambda): the EKF's biased point of Fig. 7, or no equilibrium at
 all once |mu_road| exceeds the model's peak (lambda = -0.2 on a 0.8 road against a 0.7 model).
@@ -45,14 +45,22 @@ in steady slip only one combination is, the other is held, and the matched integ
 carries x1 meanwhile. A sudden change of adhesion at constant slip (an icy patch) is, to
 the filter, as well explained by a slower vehicle as by a worse road; physics says the
 road, so a residual far outside its predicted spread reopens the road-peak variance
-(``gate``). In the paper's terms this is eq. (36) with k1, h1 matched plus a
+(``gate``). Each correction is a linearised (EKF) step on a concave curve; from far away
+it overshoots, so one step may move the slip estimate by at most ``max_slip_step``.
+In the paper's terms this is eq. (36) with k1, h1 matched plus a
 time-varying, covariance-scheduled addition to k1 -- and road identification, which the
 paper's conclusions ask for. The window mean, not each sample, is used because v is
 essentially the derivative of the measurement noise: its window sum telescopes to a
 difference of two samples, and its correlation with the slip used in H (which would
-otherwise bias the estimate) drops by the window length squared.
+otherwise bias the estimate) drops roughly as 1 / window^2.
 
 ``adapt=False`` gives the paper's constant-gain observer (36), with whatever h1, k1.
+
+Limits (measured, see the tests and the report): x1 is learnt only while slip moves. If
+the brake goes on within a few ms (a fast slip controller with a large T_max), too little
+is seen and a 10 % start leaves a few % until the slip moves again. The curve is inverted
+on its stable branch: past the peak a falling force reads as less slip, so a wheel that
+locks drags x1 down with it. A curve of another shape (Burckhardt) biases x1 like mu_p.
 
 Discretisation
 --------------
@@ -112,7 +120,7 @@ class SlidingObserverParams:
     adapt: the road-adaptive correction of (x1, mu_p) on (True) or the paper's plain (36).
     window: ECU periods per correction (3 ms: short against the ~50 ms brake application
     that carries most of the information, long enough to decorrelate the noise).
-    sigma_x1_rel: initial std of x1_hat relative to the initial guess [-].
+    sigma_x1_rel: initial std of x1_hat relative to the initial speed [-].
     sigma_mu_p: initial std of the road peak [-] (0.7 +- 0.15 spans wet to dry).
     q_x1: intensity of the x1 random walk [(rad/s)^2/s] (errors in b1N/b2N, b3).
     q_mu_p: intensity of the road-peak random walk [1/s].
@@ -120,6 +128,8 @@ class SlidingObserverParams:
     gate: a residual beyond gate * sqrt(S) (S its predicted variance) means the road changed
     -- an icy patch -- since the vehicle speed cannot jump: mu_p's variance is reopened to
     sigma_mu_p^2 before the update, so the jump goes to mu_p, not to x1 (inf: off).
+    max_slip_step: trust region of one correction, in slip [-]: far from the truth the
+    curve's tangent overshoots (a 10 % start on a concave curve lands ~7 % on the other side).
     mu_p_min, mu_p_max: bounds of the road-peak estimate [-].
     min_speed_radps, max_speed_radps: guards, see the module docstring [rad/s].
     """
@@ -139,6 +149,7 @@ class SlidingObserverParams:
     q_mu_p: float = 1e-4
     r_mu: float = 0.04**2
     gate: float = 3.0
+    max_slip_step: float = 0.02
     mu_p_min: float = 0.05
     mu_p_max: float = 1.5
     min_speed_radps: float = 1.0
@@ -225,6 +236,22 @@ class SlidingObserver:
         x1 = _clamp(x1, vmax)
         return SlidingObserverState(x1, x2, mu_p, P11, P12, P22, n, sum_v, sum_x2), Estimate(x1, x2)
 
+    def predict(self, state: SlidingObserverState, u: float) -> SlidingObserverState:
+        """One period without a measurement (a dropped or rejected frame): the model alone
+        carries the estimate, with the road peak as identified; the open window is dropped."""
+        p = self.params
+        x1, x2 = state.x1, state.x2
+        if not math.isfinite(u) or (x1 if x1 > x2 else x2) < p.min_speed_radps:
+            return state._replace(n=0, sum_v=0.0, sum_x2=0.0)
+        m = p.model
+        mu = m.mu(slip(x1, x2)) * (state.mu_p * self._inv_mu_pN)
+        T = self._T
+        x1 = _clamp(x1 + T * (m.b1N * mu - m.f1(x1)), p.max_speed_radps)
+        x2 = _clamp(x2 + T * (-m.b2N * mu + m.b3 * u), p.max_speed_radps)
+        return state._replace(
+            x1=x1, x2=x2, P11=state.P11 + p.q_x1 * T, P22=state.P22 + p.q_mu_p * T, n=0, sum_v=0.0, sum_x2=0.0
+        )
+
     def _correct(
         self, x1: float, x2m: float, mu_p: float, P11: float, P12: float, P22: float, n: int, sum_v: float
     ) -> tuple[float, float, float, float, float]:
@@ -239,31 +266,38 @@ class SlidingObserver:
         lam = slip(x1, x2m)
         dl1, _ = slip_partials(x1, x2m)
         H1 = mu_p * self._inv_mu_pN * m.dmu(lam) * dl1  # d(mu_hat)/d(x1)  [s/rad]
-        H2 = m.mu(lam) * self._inv_mu_pN  # d(mu_hat)/d(mu_p)  [-]
         r = sum_v * self._inv_b2N / n  # measured minus predicted adhesion
+        H2 = m.mu(lam) * self._inv_mu_pN  # d(mu_hat)/d(mu_p)  [-]
         PH1 = P11 * H1 + P12 * H2
         PH2 = P12 * H1 + P22 * H2
         S = H1 * PH1 + H2 * PH2 + p.r_mu
-        if r * r > p.gate * p.gate * S and P22 < p.sigma_mu_p * p.sigma_mu_p:
+        s2 = p.sigma_mu_p * p.sigma_mu_p
+        if r * r > p.gate * p.gate * S and P22 < 0.25 * s2:
             # The adhesion jumped by more than the filter thinks x1 and mu_p can explain: the
             # road changed (the vehicle speed cannot jump). Reopen mu_p, forget the correlation.
-            P22 = p.sigma_mu_p * p.sigma_mu_p
+            # Only once mu_p was known (P22 < s2/4): not again in the next windows.
+            P22 = s2
             P12 = 0.0
             PH1 = P11 * H1
             PH2 = P22 * H2
             S = H1 * PH1 + H2 * PH2 + p.r_mu
         K1, K2 = PH1 / S, PH2 / S
-        x1 += K1 * r
-        mu_p += K2 * r
-        P11 -= K1 * PH1
-        P12 -= K1 * PH2
-        P22 -= K2 * PH2
+        # Trust region: one linearised step may move the slip estimate by at most
+        # max_slip_step (far from the truth the curve's tangent overshoots); a cut step
+        # shrinks P by the same fraction, so the next windows go on correcting.
+        step = abs(dl1 * K1 * r)
+        f = p.max_slip_step / step if step > p.max_slip_step else 1.0
+        x1 += f * K1 * r
+        mu_p += f * K2 * r
+        P11 -= f * K1 * PH1
+        P12 -= f * K1 * PH2
+        P22 -= f * K2 * PH2
         # Keep P symmetric positive definite against rounding and the mu_p clamp.
         P11 = P11 if P11 > 1e-9 else 1e-9
         P22 = P22 if P22 > 1e-12 else 1e-12
         lim = math.sqrt(P11 * P22) * (1.0 - 1e-9)
-        if not -lim <= P12 <= lim:
-            P12 = lim if P12 > 0.0 else -lim
+        if not -lim <= P12 <= lim:  # also catches NaN
+            P12 = lim if P12 > 0.0 else (-lim if P12 < 0.0 else 0.0)
         if mu_p < p.mu_p_min:
             mu_p = p.mu_p_min
         elif mu_p > p.mu_p_max:

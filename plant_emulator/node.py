@@ -69,7 +69,7 @@ class PlantNode:
     """The plant emulator on a bus: ``run`` drives the pure ``Plant`` until the stop."""
 
     def __init__(self, cfg: PlantConfig, bus: can.BusABC, *, end_time_s: float, stop_speed_mps: float,
-                 mode: str = "lockstep", seed: int = 0, cmd_timeout_s: float = 0.1,
+                 mode: str = "lockstep", seed: int = 0, cmd_timeout_s: float = 1.0,
                  cmd_loss_limit: int = 3) -> None:  # fmt: skip
         self.cfg, self.bus, self.mode = cfg, bus, mode
         self.plant = Plant(cfg)
@@ -229,7 +229,8 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--record", type=Path, help="append the per-period ground truth here (raw .f64 + .json header)")
     p.add_argument("--wait-start", action="store_true", help="wait for BenchControl START before the first period")
     p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for START")
-    p.add_argument("--cmd-timeout", type=float, default=0.1, help="lockstep: seconds to wait for each BrakeCmd")
+    p.add_argument("--cmd-timeout", type=float, default=1.0,
+                   help="lockstep: seconds to wait for each BrakeCmd before counting it lost (long: a loss changes the result)")
     return p
 
 

@@ -38,6 +38,9 @@ UNITS: dict[str, dict[str, float]] = {
     "N*s/rad": {"N*s/rad": 1.0, "N/(rad/s)": 1.0},
     "rad/s": {"rad/s": 1.0, "rpm": 2 * math.pi / 60},
     "1/s": {"1/s": 1.0, "Hz": 1.0},
+    "rad/s^2": {"rad/s^2": 1.0},
+    "rad^2/s^2": {"rad^2/s^2": 1.0},  # a variance of angular speed (the EKF's R, P0)
+    "rad^2/s^3": {"rad^2/s^3": 1.0},  # a noise intensity of angular speed (the EKF's Q)
 }
 
 # Top-level sections a scenario may hold, and who reads them.

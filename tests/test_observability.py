@@ -24,7 +24,7 @@ from ecu.observability import (
     wheel_speed_at,
 )
 
-from truth_plant import Car
+from .truth_plant import Car
 
 LAMBDA_PS = (0.17, 0.2, 0.25)
 
@@ -145,7 +145,7 @@ def test_rank_drops_along_a_run_only_at_the_peak(lambda_p: float) -> None:
     """A slip sweep through the peak with the slip-holding (B7) torque at every point: the
     rank drops exactly where the sweep sits on the peak; with any other torque, nowhere."""
     m = model(lambda_p)
-    lams = np.unique(np.concatenate([np.linspace(-0.02, -0.5, 49), [-lambda_p]]))
+    lams = np.sort(np.concatenate([np.linspace(-0.0205, -0.5, 40), [-lambda_p]]))  # grid misses the peak by >= 1e-3
     x1 = np.linspace(83.0, 40.0, lams.size)
     x2 = np.array([wheel_speed_at(a, b) for a, b in zip(x1, lams)])
     u = np.array([b7_torque(m, a, b) for a, b in zip(x1, lams)])

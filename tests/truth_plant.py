@@ -65,8 +65,8 @@ class Sensor:
 
     With ``teeth`` > 0 the reading is a period measurement: 2 pi / teeth divided by the
     time between the last two tooth edges (timer resolution ``timer_s``), held until the
-    next edge -- a staircase that lags by half a tooth period and updates less often as
-    the wheel slows down.
+    next edge but bounded by 2 pi / teeth over the time since the last edge -- a staircase
+    that lags by half a tooth period and updates less often as the wheel slows down.
     """
 
     sigma: float = 0.0
@@ -188,7 +188,8 @@ def run(
                         y_tooth = tooth / (t_last_edge - t_prev_edge)
                 angle = a_new
         t += period_s
-        y = y_tooth if tooth else x2
+        # Held between edges, but no faster than one pitch over the time since the last edge.
+        y = min(y_tooth, tooth / (t - t_last_edge)) if tooth and t > t_last_edge else (y_tooth if tooth else x2)
         if sensor.sigma:
             y += rng.gauss(0.0, sensor.sigma)
         if sensor.quantum:

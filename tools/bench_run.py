@@ -106,7 +106,7 @@ def _bench_send(bus: Any, command: dbc.BenchCommand, mode: dbc.BenchMode, seq: i
 
 
 def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capture_format: str = ".log",
-              seed: int = 0, cmd_timeout_s: float = 0.1) -> BenchResult:  # fmt: skip
+              seed: int = 0, cmd_timeout_s: float = 1.0) -> BenchResult:  # fmt: skip
     """Run the scenario over the bus and write trace, params, summary, figure and capture."""
     pcfg, ecfg, run = plant_config(doc), ecu_config(doc), read_run(doc)  # refuse a bad scenario first
     out.mkdir(parents=True, exist_ok=True)
@@ -181,11 +181,8 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
 
 
 def _capture_checks(path: Path) -> dict[str, Any]:
-    """The capture's own checks (pairing, sequence, CRC), where the analysis module is there."""
-    try:
-        from .capture_analysis import check_capture, read_capture
-    except ImportError:
-        return {}
+    """The capture's own checks: every WheelSpeed answered once, sequence contiguous, CRCs valid."""
+    from .capture_analysis import check_capture, read_capture
+
     report = check_capture(read_capture(path))
-    as_dict = report._asdict() if hasattr(report, "_asdict") else getattr(report, "__dict__", {})
-    return {"capture_check": {k: v for k, v in as_dict.items() if isinstance(v, (int, float, bool, str, list, dict))}}
+    return {"capture_check": report.to_dict()}

@@ -33,8 +33,7 @@ class Capture:
         if self._stopped:
             return
         self._stopped = True
-        self.notifier.stop(timeout=2.0)
-        self.writer.stop()
+        self.notifier.stop(timeout=2.0)  # also stops (flushes and closes) the writer
         self.bus.shutdown()
 
     def __enter__(self) -> "Capture":

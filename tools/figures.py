@@ -12,11 +12,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def paper_figure(cols: dict[str, np.ndarray], out: Path, *, title: str, phi: float) -> Path:
-    """Write the paper-style figure of one run as a PNG and return its path."""
+def paper_figure(cols: dict[str, np.ndarray], out: Path, *, title: str, phi: float, feedback: str = "state") -> Path:
+    """Write the paper-style figure of one run as a PNG and return its path: Fig. 5/6's
+    four panels; with an observer also (e) its errors (Fig. 8); with the EKF (f) P (Fig. 7)."""
     t = cols["t_s"]
-    observed = "x1_err_radps" in cols  # a run with an observer: add the paper's (e) and (f)
-    panels = 5 + ("P11" in cols) if observed else 4
+    observed = feedback != "state"
+    panels = 5 + (feedback == "ekf") if observed else 4
     rows = (panels + 1) // 2
     fig, axes = plt.subplots(rows, 2, figsize=(11, 3.0 * rows), sharex=True)
     ax = axes.ravel()
@@ -44,8 +45,8 @@ def paper_figure(cols: dict[str, np.ndarray], out: Path, *, title: str, phi: flo
     ax[3].set_title("(d) sliding variable")
 
     if panels >= 5:
-        ax[4].plot(t, cols["x1_err_radps"], label="x1 - x1_hat")
-        ax[4].plot(t, cols["x2_err_radps"], "--", label="x2 - x2_hat")
+        ax[4].plot(t, cols["omega_v_radps"] - cols["omega_v_est_radps"], label="x1 - x1_hat")
+        ax[4].plot(t, cols["omega_w_radps"] - cols["omega_w_est_radps"], "--", label="x2 - x2_hat")
         ax[4].set_ylabel("rad/s")
         ax[4].set_title("(e) estimation errors")
     if panels >= 6:

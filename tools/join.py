@@ -18,11 +18,12 @@ from .errors import BenchError
 PLANT_COLUMNS = ("t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "mu", "mu_peak_road", "distance_m",
                  "brake_torque_cmd_nm", "brake_torque_nm", "substeps")  # fmt: skip
 ECU_COLUMNS = ("slip_target", "s", "omega_w_meas_radps", "v_est_mps", "omega_v_est_radps", "slip_est", "k_gain",
-               "saturated", "mode")  # fmt: skip
+               "saturated", "mode", "omega_w_est_radps", "P11", "P12", "P22", "mu_p_est")  # fmt: skip
 # The order of ``abs-bench sim``'s trace.csv.
 ORDER = ("t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "slip_target", "brake_torque_cmd_nm",
          "brake_torque_nm", "s", "mu", "mu_peak_road", "distance_m", "omega_w_meas_radps", "v_est_mps",
-         "omega_v_est_radps", "slip_est", "k_gain", "saturated", "mode", "substeps")  # fmt: skip
+         "omega_v_est_radps", "slip_est", "k_gain", "saturated", "mode", "substeps", "omega_w_est_radps", "P11", "P12", "P22",
+         "mu_p_est")  # fmt: skip
 
 
 def unwrap16(seq: np.ndarray) -> np.ndarray:

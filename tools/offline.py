@@ -14,6 +14,7 @@ import numpy as np
 
 from ecu.config import EcuConfig, ecu_config
 from ecu.core import EcuInput
+from ecu.observer import internals
 from plant_emulator.config import plant_config
 from plant_emulator.plant import Plant, PlantConfig, noise_samples
 from plant_emulator.sensor import SensorStatus
@@ -77,7 +78,7 @@ def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0
         est, out = core.step(est, inp)
         cmd = q("torque_request", out.brake_torque_nm)
         new, res = plant.advance(pst, cmd)
-        _append(rows, plant, pst, y, out, cmd, res)
+        _append(rows, plant, pst, y, out, cmd, res, internals(est.observer))
         pst = new
         if plant.speed_mps(pst) < run.stop_speed_mps:
             stopped = True
@@ -90,16 +91,16 @@ def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0
 _ROW = (
     "t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "slip_target", "brake_torque_cmd_nm",
     "brake_torque_nm", "s", "mu", "mu_peak_road", "distance_m", "omega_w_meas_radps", "v_est_mps",
-    "omega_v_est_radps", "slip_est", "k_gain", "saturated", "mode", "substeps",
+    "omega_v_est_radps", "slip_est", "k_gain", "saturated", "mode", "substeps", "omega_w_est_radps", "P11", "P12", "P22", "mu_p_est",
 )  # fmt: skip
 
 
-def _append(rows, plant: Plant, pst, y: float, out, cmd: float, res) -> None:
+def _append(rows, plant: Plant, pst, y: float, out, cmd: float, res, obs: tuple[float, ...]) -> None:
     r_w = plant.cfg.vehicle.r_w
     vals = (
         plant.t(pst), r_w * pst.x1, pst.x1, pst.x2, plant.slip(pst), out.slip_target, cmd,
         res.brake_mean_nm, out.s, plant.mu(pst), res.mu_peak, pst.distance_m, y, r_w * out.estimate.x1,
-        out.estimate.x1, out.slip_est, out.k_gain, float(out.saturated), float(out.mode), float(res.substeps),
+        out.estimate.x1, out.slip_est, out.k_gain, float(out.saturated), float(out.mode), float(res.substeps), out.estimate.x2, *obs,
     )  # fmt: skip
     for name, v in zip(_ROW, vals):
         rows[name].append(v)

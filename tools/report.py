@@ -58,7 +58,8 @@ def write_results(out: Path, scenario: str, cols: dict[str, np.ndarray], pcfg: P
                         T_max=min(ctrl.T_max, pcfg.actuator.T_max), stopped=stopped,
                         drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v)  # fmt: skip
     summary = {"scenario": scenario, "feedback": ecfg.feedback, **summary, **(extra or {})}
-    summary["figure"] = str(paper_figure(cols, out / "figure.png", title=f"{scenario} ({ecfg.feedback} feedback)", phi=ctrl.phi))
+    summary["figure"] = str(paper_figure(cols, out / "figure.png", title=f"{scenario} ({ecfg.feedback} feedback)", phi=ctrl.phi,
+                                         feedback=ecfg.feedback))
     (out / "summary.json").write_text(json.dumps(clean(summary), indent=2) + "\n")
     return summary
 

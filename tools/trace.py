@@ -33,6 +33,11 @@ COLUMNS: dict[str, str] = {
     "saturated": "1 when the request was clipped at 0 or its limit",
     "mode": "ECU mode: 0 passive, 1 ABS active, 2 fallback",
     "substeps": "RK4 substeps the plant took in this period",
+    "omega_w_est_radps": "the ECU's estimate of x2 [rad/s] (the measurement with state feedback)",
+    "P11": "EKF covariance of x1 [(rad/s)^2] (NaN for other feedback)",
+    "P12": "EKF covariance of x1 and x2 [(rad/s)^2]",
+    "P22": "EKF covariance of x2 [(rad/s)^2]",
+    "mu_p_est": "the sliding observer's estimate of the road's peak adhesion (NaN for other feedback)",
 }
 
 

@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--format", choices=(".log", ".asc", ".blf"), default=".log", help="capture format (candump .log by default)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
-    p.add_argument("--cmd-timeout", type=float, default=0.1, help="lockstep: seconds the plant waits for each BrakeCmd")
+    p.add_argument("--cmd-timeout", type=float, default=1.0, help="lockstep: seconds the plant waits for each BrakeCmd")
     p.set_defaults(func=run)
 
 

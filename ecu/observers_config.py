@@ -1,0 +1,59 @@
+"""The observers' part of ``[observer]``: the EKF's noise model and the sliding observer's gains.
+
+Both run on the ECU's nominal model with the vehicle's data-sheet values (b1N, b2N, b3,
+C_v from ``[vehicle]``), not the controller's App. A geometric means: those are a robust
+design's centre, 4 % below the data sheet for +-28 % bounds, and an observer that trusts
+them reads 4 % less braking force. The model's adhesion peak is the calibration value
+(``mu_p_model``, default the controller's nominal 0.7).
+"""
+
+from __future__ import annotations
+
+from scenarios.common import VehicleData
+from scenarios.reader import Section
+
+from .ekf import EkfParams, ExtendedKalmanFilter
+from .model import NominalModel
+from .observer import Observer
+from .sliding_controller import SlidingControllerParams
+from .sliding_observer import SlidingObserver, SlidingObserverParams
+
+
+def nominal_model(veh: VehicleData, mu_p: float, lambda_p: float) -> NominalModel:
+    return NominalModel(b1N=veh.b1N, b2N=veh.b2N, b3=veh.b3, a1=veh.f1_coeff, mu_p=mu_p, lambda_p=lambda_p)
+
+
+def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData) -> Observer:
+    """The observer of ``kind`` ("ekf" or "sliding") with its keys read from ``o``."""
+    mu_p = o.number("mu_p_model", ctrl.mu_p_nominal, positive=True, max=2.0)
+    lambda_p = o.number("lambda_p_model", ctrl.lambda_p, min=0.01, max=1.0)
+    model = nominal_model(veh, mu_p, lambda_p)
+    T = ctrl.period_s
+    if kind == "ekf":
+        d = EkfParams(model)
+        p = EkfParams(
+            model,
+            q11=o.quantity("q11", "rad^2/s^3", d.q11, min=0.0),
+            q22=o.quantity("q22", "rad^2/s^3", d.q22, min=0.0),
+            r=o.quantity("r", "rad^2/s^2", d.r, positive=True),
+            p0_11=o.quantity("p0_11", "rad^2/s^2", d.p0_11, positive=True),
+            p0_22=o.quantity("p0_22", "rad^2/s^2", d.p0_22, positive=True),
+            period_s=T,
+        )
+        o.done()
+        return ExtendedKalmanFilter(p)
+    d2 = SlidingObserverParams(model)
+    h1 = o.quantity("h1", "1/s", float("nan")) if "h1" in o else None
+    k1 = o.quantity("k1", "rad/s^2", float("nan")) if "k1" in o else None
+    sp = SlidingObserverParams(
+        model,
+        h2=o.quantity("h2", "1/s", d2.h2, min=0.0),
+        k2=o.quantity("k2", "rad/s^2", d2.k2, min=0.0),
+        h1=h1,
+        k1=k1,
+        phi=o.quantity("phi", "rad/s", d2.phi, min=0.0),
+        adapt=o.flag("adapt", d2.adapt),
+        period_s=T,
+    )
+    o.done()
+    return SlidingObserver(sp)
