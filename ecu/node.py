@@ -8,7 +8,8 @@ sleep): a ``VehicleSpeedRef`` is kept for the WheelSpeed of the same period; a
 ranges); rejected ones are counted per reason and never used.
 
 Fallback (documented in the README's fault table): no valid WheelSpeed for
-``wheel_speed_timeout_periods`` (10 ms by default) puts the ECU in FALLBACK: it stops
+``wheel_speed_timeout_periods`` (10 ms by default; not in lockstep, where the bench's
+START said that time is the frames' sequence) puts the ECU in FALLBACK: it stops
 modulating, resets the E2E counter reference, and answers the next frames in mode
 FALLBACK with the driver's demand (conventional braking) until ``recovery_periods`` good
 frames in a row have come; then it re-initialises its observer and controller from the
@@ -62,6 +63,9 @@ class EcuNode:
         self.rx = self.codec.receiver(accept=(dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl))
         self.timeout_s = cfg.wheel_speed_timeout_periods * cfg.period_s
         self.exit_on_stop = exit_on_stop
+        # In lockstep (BenchControl START, mode LOCKSTEP) time is the frames' sequence, not
+        # the wall clock: a slow bus is no fault, so the wall-clock timeout is off.
+        self.lockstep = False
         self.state: EcuState | None = None
         self.ref: dbc.VehicleSpeedRef | None = None
         self.rejections: Counter[str] = Counter()
@@ -162,7 +166,9 @@ class EcuNode:
         elif isinstance(r, dbc.Rejected):
             self._reject(r)
         elif isinstance(r, dbc.BenchControl):
-            if r.bench_command is dbc.BenchCommand.STOP and self.exit_on_stop:
+            if r.bench_command is dbc.BenchCommand.START:
+                self.lockstep = r.bench_mode is dbc.BenchMode.LOCKSTEP
+            elif r.bench_command is dbc.BenchCommand.STOP and self.exit_on_stop:
                 self.stop_requested = True
             elif r.bench_command is dbc.BenchCommand.RESET:
                 self.state, self.seq0, self.fallback = None, None, False
@@ -174,7 +180,7 @@ class EcuNode:
         while not self.stop_requested:
             msg = self.bus.recv(self.timeout_s)
             if msg is None:
-                if not self.fallback:
+                if not self.fallback and not self.lockstep:
                     self._on_timeout()
                 if max_idle_s is not None and time.monotonic() - idle_since > max_idle_s:
                     break

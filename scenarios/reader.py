@@ -90,6 +90,13 @@ class Document:
     def name(self) -> str:
         return self.path.stem
 
+    def with_values(self, section: str, **values: Any) -> "Document":
+        """A copy with keys of one section set (as a scenario file would spell them); for
+        sweeps over built-in scenarios. The path stays, so messages still name the file."""
+        data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.data.items()}
+        data[section] = {**data.get(section, {}), **values}
+        return Document(self.path, data)
+
     def section(self, name: str) -> "Section":
         raw = self.data.get(name, {})
         if not isinstance(raw, dict):

@@ -34,6 +34,8 @@ def paper_figure(cols: dict[str, np.ndarray], out: Path, *, title: str, phi: flo
         ax[1].plot(t, cols["slip_est"], "-.", label="slip (estimated)")
     ax[1].plot(t, cols["slip_target"], ":", label="target")
     ax[1].set_title("(b) wheel slip")
+    # Frame the controlled range; a locked wheel after the hand-over (slip -1) runs off it.
+    ax[1].set_ylim(max(-1.05, float(np.nanmin(cols["slip_target"])) - 0.15), 0.02)
 
     ax[2].plot(t, -cols["brake_torque_nm"], label="T = -T_b")
     ax[2].set_ylabel("N m")
@@ -43,6 +45,7 @@ def paper_figure(cols: dict[str, np.ndarray], out: Path, *, title: str, phi: flo
     ax[3].axhline(phi, color="grey", lw=0.6, ls=":")
     ax[3].axhline(-phi, color="grey", lw=0.6, ls=":")
     ax[3].set_title("(d) sliding variable")
+    ax[3].set_ylim(-max(0.15, 5 * phi), max(0.15, 5 * phi))
 
     if panels >= 5:
         ax[4].plot(t, cols["omega_v_radps"] - cols["omega_v_est_radps"], label="x1 - x1_hat")

@@ -48,5 +48,31 @@ def run(args: argparse.Namespace) -> int:
         print(f"| {name} | {s['mu_p_road']:.3f} | {_fmt(s['stop_time_s'], '.2f')} | {_fmt(s['stop_distance_m'], '.1f')} | "
               f"{s['physical_limit_stop_distance_m']:.1f} | {_fmt(s['stop_distance_ratio'], '.3f')} | "
               f"{s['physical_limit_with_drag_m']:.1f} | {_fmt(s['stop_distance_ratio_with_drag'], '.3f')} |")  # fmt: skip
+    print()
+    _robustness(args.out, q)
     print(f"\nresults of each run in {args.out}/<scenario>/")
     return 0
+
+
+def _robustness(out: Path, q) -> None:
+    """Each observer on each surface with the model's peak fixed at 0.7, without and with
+    sensor noise (0.1 rad/s): RMS vehicle-speed error while ABS is active, stop distance."""
+    import numpy as np
+
+    from ..offline import simulate
+
+    print("| observer | sensor noise | " + " | ".join(f"{s}: v error RMS m/s, stop m" for s in SURFACES) + " |")
+    print("|---|---|" + "---|" * len(SURFACES))
+    for feedback in ("ekf", "sliding"):
+        for noise in (0.0, 0.1):
+            cells = []
+            for name in SURFACES:
+                doc = load(name).with_values("observer", feedback=feedback, mu_p_model=0.7)
+                doc = doc.with_values("sensor", noise_std=f"{noise} rad/s")
+                r = simulate(doc, quantiser=q)
+                c = r.columns
+                m = (c["mode"] == 1) & (c["v_mps"] > 1.0)
+                rms = float(np.sqrt(np.mean((c["v_est_mps"][m] - c["v_mps"][m]) ** 2))) if m.any() else float("nan")
+                stop = f"{c['distance_m'][-1]:.1f}" if r.stopped else "no stop"
+                cells.append(f"{rms:.3f}, {stop}")
+            print(f"| {feedback} | {noise:g} rad/s | " + " | ".join(cells) + " |")
