@@ -110,19 +110,25 @@ class SlidingController:
         self.model = p.nominal_model()
         # Relative bound of the adhesion error: |mu - mu_hat| <= dmu_rel |mu_hat| for any
         # peak in [mu_p_min, mu_p_max] of the same shape.
-        self._dmu_rel = max(p.mu_p_max - p.mu_p_nominal, p.mu_p_nominal - p.mu_p_min) / p.mu_p_nominal
+        dmu_rel = max(p.mu_p_max - p.mu_p_nominal, p.mu_p_nominal - p.mu_p_min) / p.mu_p_nominal
         self._k_max = p.max_gain_kT_over_phi * p.phi / p.period_s
+        m = self.model
+        # A15 is linear in |mu_hat| once the bounds are fixed: F = (c_drag |1 + lambda| x1^2
+        # + (c_wheel + c_vehicle |1 + lambda|) |mu_hat|) / x1. The constants are folded here,
+        # once, so the per-period step does no square roots.
+        self._c_drag = (p.C_v.beta - 1.0) * m.a1
+        self._c_wheel = (p.b2N.beta * dmu_rel + p.b2N.beta - 1.0) * m.b2N
+        self._c_vehicle = (p.b1N.beta * dmu_rel + p.b1N.beta - 1.0) * m.b1N
+        self._beta3 = p.b3.beta
+        self._in_gain = p.period_s / (4.0 * p.zeta * p.zeta)  # T / (4 zeta^2), for dz of (24)
 
     def bound_F(self, x1: float, lam: float, mu_hat: float) -> float:
-        """F(x) >= |f - f_hat| (App. A, A15), with f2 neglected (set to zero)."""
-        p, m = self.p, self.model
+        """F(x) >= |f - f_hat| (App. A, A15), with f2 neglected (set to zero): the drag term
+        (beta_C - 1) C_v_hat r_w x1^2 / M_v, the wheel term beta_2 b2N_hat |mu - mu_hat| +
+        (beta_2 - 1) b2N_hat |mu_hat| and the vehicle term likewise with b1N, over x1."""
         one_l = abs(1.0 + lam)
         amu = abs(mu_hat)
-        dmu = self._dmu_rel * amu
-        drag = one_l * (p.C_v.beta - 1.0) * m.a1 * x1 * x1
-        wheel = p.b2N.beta * m.b2N * dmu + (p.b2N.beta - 1.0) * m.b2N * amu
-        vehicle = one_l * (p.b1N.beta * m.b1N * dmu + (p.b1N.beta - 1.0) * m.b1N * amu)
-        return (drag + wheel + vehicle) / x1
+        return (self._c_drag * one_l * x1 * x1 + (self._c_wheel + self._c_vehicle * one_l) * amu) / x1
 
     def step(
         self,
@@ -149,7 +155,8 @@ class SlidingController:
         f_hat = ((1.0 + lam) * m.a1 * x1c * x1c - (m.b2N + (1.0 + lam) * m.b1N) * mu_hat) / x1c  # (15)
         b_hat = m.b3 / x1c
         u_hat = -f_hat + dlambda_d  # (19)
-        k = p.b3.beta * (self.bound_F(x1c, lam, mu_hat) + p.eta) + (p.b3.beta - 1.0) * abs(u_hat)  # (20)
+        beta3 = self._beta3
+        k = beta3 * (self.bound_F(x1c, lam, mu_hat) + p.eta) + (beta3 - 1.0) * abs(u_hat)  # (20)
         k_limited = k > self._k_max
         if k_limited:
             k = self._k_max
@@ -161,6 +168,6 @@ class SlidingController:
         z = st.z
         if inside and not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
             kp = k / p.phi
-            z += kp * kp / (4.0 * p.zeta * p.zeta) * s * p.period_s  # dz/dt = (k b / phi) s, (24)
+            z += kp * kp * self._in_gain * s  # dz/dt = (k b / phi) s = (k/phi)^2 / (4 zeta^2) s, (24)
         brake = 0.0 if brake < 0.0 else (lim if brake > lim else brake)
         return ControllerState(z), ControllerOutput(brake, s, lam, k, k_limited, saturated)

@@ -8,7 +8,7 @@ engine torque T_e is zero while braking, so T = -T_b.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable
 
 from scenarios.common import VehicleData
 
@@ -23,39 +23,46 @@ def slip(x1: float, x2: float) -> float:
     return (x2 - x1) / (d if d > MIN_SPEED_RADPS else MIN_SPEED_RADPS)
 
 
-class Environment(NamedTuple):
-    """What is held over one substep besides the state: the road's peak adhesion, the
-    brake torque at the wheel, and the b2N factor of a parameter disturbance (Fig. 6)."""
-
-    mu_peak: float
-    brake_nm: float
-    b2n_scale: float = 1.0
+Rhs = Callable[[float, float, float, float, float], tuple[float, float, float]]
 
 
-def derivatives(veh: VehicleData, curve: AdhesionCurve, env: Environment, x1: float, x2: float) -> tuple[float, float, float]:
-    """(dx1/dt, dx2/dt, dx/dt) from eqs. (1), (4), (5).
+def make_rhs(veh: VehicleData, curve: AdhesionCurve) -> Rhs:
+    """The right-hand side f(x1, x2, mu_peak, brake_nm, b2n_scale) -> (dx1/dt, dx2/dt, dx/dt)
+    of eqs. (1), (4), (5), with the vehicle's constants bound once (it runs 4 times per
+    substep: attribute look-ups would cost more than the arithmetic).
 
-    The brake is a friction device: it can hold a locked wheel (x2 = 0) but never turn
-    it backwards, so x2's derivative is clipped at zero there.
+    mu_peak is the road's peak adhesion, brake_nm the brake torque T_b >= 0, b2n_scale the
+    factor of a parameter disturbance on b2N (Fig. 6). The brake is a friction device: it
+    can hold a locked wheel (x2 = 0) but never turn it backwards, so x2's derivative is
+    clipped at zero there.
     """
-    mu = curve.mu(slip(x1, x2), env.mu_peak)
-    f_t = mu * veh.N_v  # eq. (4), tractive force of one wheel (negative while braking)
-    v = veh.r_w * x1
-    dv = (veh.N_w * f_t - veh.C_v * v * abs(v)) / veh.M_v  # eq. (5)
-    dx2 = (-env.brake_nm - veh.r_w * (f_t * env.b2n_scale + veh.F_w_per_radps * x2)) / veh.J_w  # eq. (1)
-    if x2 <= 0.0 and dx2 < 0.0:
-        dx2 = 0.0
-    if x1 <= 0.0 and dv < 0.0:
-        dv = 0.0
-    return dv / veh.r_w, dx2, v
+    N_v, N_w, r_w, M_v, C_v, J_w, F_w = veh.N_v, veh.N_w, veh.r_w, veh.M_v, veh.C_v, veh.J_w, veh.F_w_per_radps
+    mu_of = curve.mu
+    eps = MIN_SPEED_RADPS
+
+    def rhs(x1: float, x2: float, mu_peak: float, brake: float, scale: float) -> tuple[float, float, float]:
+        d = x1 if x1 > x2 else x2
+        mu = mu_of((x2 - x1) / (d if d > eps else eps), mu_peak)  # eq. (3) into the curve
+        f_t = mu * N_v  # eq. (4), tractive force of one wheel (negative while braking)
+        v = r_w * x1
+        dv = (N_w * f_t - C_v * v * (v if v > 0.0 else -v)) / M_v  # eq. (5)
+        dx2 = (-brake - r_w * (f_t * scale + F_w * x2)) / J_w  # eq. (1)
+        if x2 <= 0.0 and dx2 < 0.0:
+            dx2 = 0.0
+        if x1 <= 0.0 and dv < 0.0:
+            dv = 0.0
+        return dv / r_w, dx2, v
+
+    return rhs
 
 
-def rk4_step(veh: VehicleData, curve: AdhesionCurve, env: Environment, x1: float, x2: float, h: float) -> tuple[float, float, float]:
-    """One classical RK4 step of length h: (x1, x2, distance gained)."""
-    a1, a2, a3 = derivatives(veh, curve, env, x1, x2)
-    b1, b2, b3 = derivatives(veh, curve, env, x1 + 0.5 * h * a1, x2 + 0.5 * h * a2)
-    c1, c2, c3 = derivatives(veh, curve, env, x1 + 0.5 * h * b1, x2 + 0.5 * h * b2)
-    d1, d2, d3 = derivatives(veh, curve, env, x1 + h * c1, x2 + h * c2)
+def rk4_step(f: Rhs, x1: float, x2: float, mu_peak: float, brake: float, scale: float, h: float) -> tuple[float, float, float]:
+    """One classical RK4 step of length h with the inputs held: (x1, x2, distance gained)."""
+    a1, a2, a3 = f(x1, x2, mu_peak, brake, scale)
+    hh = 0.5 * h
+    b1, b2, b3 = f(x1 + hh * a1, x2 + hh * a2, mu_peak, brake, scale)
+    c1, c2, c3 = f(x1 + hh * b1, x2 + hh * b2, mu_peak, brake, scale)
+    d1, d2, d3 = f(x1 + h * c1, x2 + h * c2, mu_peak, brake, scale)
     k = h / 6.0
     n1 = x1 + k * (a1 + 2.0 * (b1 + c1) + d1)
     n2 = x2 + k * (a2 + 2.0 * (b2 + c2) + d2)

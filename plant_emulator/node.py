@@ -150,62 +150,79 @@ class PlantNode:
     def _send(self, frame: Any) -> None:
         self.bus.send(dbc.to_message(*self.codec.encode(frame)))
 
+    def begin(self) -> None:
+        """Before the first period: the initial state and the clock's origin."""
+        self._st = self.plant.initial()
+        self._request = self._st.brake_nm
+        self._no_cmd_for = 0
+        self._t0 = time.monotonic()
+
+    def send_period(self, k: int) -> int:
+        """Read the sensors at t_k and send VehicleSpeedRef and WheelSpeed; returns the seq."""
+        self._st, meas = self.plant.measure(self._st, *self.noise[k])
+        self._meas = meas
+        seq, ctr = k & 0xFFFF, k & 0xF
+        status = dbc.SensorStatus.OK if meas.status == SensorStatus.OK else dbc.SensorStatus.DROPOUT
+        self._send(dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps))
+        self._send(dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm))
+        return seq
+
+    def await_command(self, k: int, seq: int) -> tuple[dbc.BrakeCmd | None, bool]:
+        """The command to latch for period k, and whether it came late (see the module doc)."""
+        c = self.counters
+        before = self._cmds_received
+        if self.mode == "lockstep":
+            cmd = self._await_answer(seq, time.monotonic() + self.cmd_timeout_s, spin=False)
+            c.lost += cmd is None
+            return cmd, False
+        deadline = self._t0 + (k + 1) * self.cfg.period_s
+        answer = self._await_answer(seq, deadline, spin=True)
+        if time.monotonic() > deadline + self.cfg.period_s:
+            c.late_periods += 1  # this node fell a whole period behind its clock
+        fresh = self._cmds_received > before
+        if answer is None:
+            c.late += fresh
+            c.lost += not fresh
+        return (self._pending if fresh else None), answer is None and fresh  # the newest, whichever it answers
+
+    def end_period(self, k: int, seq: int, cmd: dbc.BrakeCmd | None, late: bool) -> bool:
+        """Latch the request, integrate period k, record it; False once the car has stopped."""
+        plant, c, meas, st = self.plant, self.counters, self._meas, self._st
+        received = cmd is not None
+        self._no_cmd_for = 0 if received else self._no_cmd_for + 1
+        if self._no_cmd_for >= self.cmd_loss_limit or (received and cmd.ecu_mode is dbc.EcuMode.FALLBACK):
+            self._request = meas.brake_demand_nm  # conventional braking: the driver's demand alone
+            c.fallback_periods += 1
+        elif received:
+            self._request = cmd.brake_torque_req
+        request = self._request
+        new, res = plant.advance(st, request)
+        r_w = self.cfg.vehicle.r_w
+        (self.recorder.append if self.recorder is not None else self.rows.append)((
+            float(seq), plant.t(st), r_w * st.x1, st.x1, st.x2, plant.slip(st), plant.mu(st), res.mu_peak,
+            st.distance_m, meas.omega_w_radps, meas.v_ref_mps, meas.brake_demand_nm, request,
+            res.brake_mean_nm, float(res.substeps), float(received), float(late),
+        ))  # fmt: skip
+        if k % TRUTH_EVERY == 0:
+            self._send(dbc.PlantTruth(r_w * st.x1, st.x2, plant.slip(st), res.mu_peak, res.brake_mean_nm))
+        c.periods += 1
+        self._st = new
+        if plant.speed_mps(new) < self.stop_speed:
+            self.stopped = True
+            return False
+        return True
+
     def run(self) -> PlantCounters:
-        plant, cfg, c = self.plant, self.cfg, self.counters
-        T = cfg.period_s
-        st = plant.initial()
-        request = st.brake_nm
-        no_cmd_for = 0
-        t0 = time.monotonic()
+        """The node's loop: one period after the other until the stop, the end time or STOP."""
+        self.begin()
         for k in range(self.n_max):
             if self.stop_requested:
                 break
-            st, meas = plant.measure(st, *self.noise[k])
-            seq = k & 0xFFFF
-            ctr = k & 0xF
-            status = dbc.SensorStatus.OK if meas.status == SensorStatus.OK else dbc.SensorStatus.DROPOUT
-            self._send(dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps))
-            self._send(dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm))
-            before = self._cmds_received
-            late = False
-            if self.mode == "lockstep":
-                cmd = self._await_answer(seq, time.monotonic() + self.cmd_timeout_s, spin=False)
-                if cmd is None:
-                    c.lost += 1
-            else:
-                deadline = t0 + (k + 1) * T
-                answer = self._await_answer(seq, deadline, spin=True)
-                if time.monotonic() > deadline + T:
-                    c.late_periods += 1  # this node fell a whole period behind its clock
-                fresh = self._cmds_received > before
-                cmd = self._pending if fresh else None  # the newest command, whichever period it answers
-                if answer is None:
-                    late = fresh
-                    c.late += fresh
-                    c.lost += not fresh
-            received = cmd is not None
-            no_cmd_for = 0 if received else no_cmd_for + 1
-            fallback = no_cmd_for >= self.cmd_loss_limit or (cmd is not None and cmd.ecu_mode is dbc.EcuMode.FALLBACK)
-            if fallback:
-                request = meas.brake_demand_nm  # conventional braking: the driver's demand alone
-                c.fallback_periods += 1
-            elif cmd is not None:
-                request = cmd.brake_torque_req
-            new, res = plant.advance(st, request)
-            r_w = cfg.vehicle.r_w
-            (self.recorder.append if self.recorder is not None else self.rows.append)((
-                float(seq), plant.t(st), r_w * st.x1, st.x1, st.x2, plant.slip(st), plant.mu(st), res.mu_peak,
-                st.distance_m, meas.omega_w_radps, meas.v_ref_mps, meas.brake_demand_nm, request,
-                res.brake_mean_nm, float(res.substeps), float(received), float(late),
-            ))  # fmt: skip
-            if k % TRUTH_EVERY == 0:
-                self._send(dbc.PlantTruth(r_w * st.x1, st.x2, plant.slip(st), res.mu_peak, res.brake_mean_nm))
-            c.periods += 1
-            st = new
-            if plant.speed_mps(st) < self.stop_speed:
-                self.stopped = True
+            seq = self.send_period(k)
+            cmd, late = self.await_command(k, seq)
+            if not self.end_period(k, seq, cmd, late):
                 break
-        return c
+        return self.counters
 
     def record_to(self, path: Path) -> None:
         """Append the ground truth of every period to ``path`` as it is computed."""

@@ -18,7 +18,7 @@ from scenarios.common import VehicleData
 
 from . import sensor as wss
 from .actuator import BrakeActuator
-from .dynamics import Environment, rk4_step, slip, substeps
+from .dynamics import make_rhs, rk4_step, slip, substeps
 from .road import RoadProfile
 from .tyre import AdhesionCurve
 
@@ -113,6 +113,11 @@ class Plant:
 
     def __init__(self, cfg: PlantConfig):
         self.cfg = cfg
+        self._rhs = make_rhs(cfg.vehicle, cfg.curve)
+        # Per-period shortcuts: a uniform road, an ideal actuator, an ideal sensor.
+        self._uniform_road = not cfg.road.segments
+        self._ideal_actuator = cfg.actuator.ideal
+        self._tone_wheel = cfg.sensor.teeth > 0
 
     def initial(self) -> PlantState:
         c = self.cfg
@@ -154,18 +159,21 @@ class Plant:
         n = substeps(veh, c.curve.slope0(mu_peak0), st.x1, T, c.min_substeps, c.h_kappa)
         h = T / n
         x1, x2, dist, brake, sens = st.x1, st.x2, st.distance_m, st.brake_nm, st.sensor
-        ideal = c.actuator.ideal
+        ideal, uniform, tone_wheel = self._ideal_actuator, self._uniform_road, self._tone_wheel
+        rhs = self._rhs
         torque_sum = 0.0
+        mu_peak = mu_peak0
+        b_next = b_mid = request
         for i in range(n):
             ts = t0 + i * h
-            mu_peak = c.road.peak_at(ts, dist)
-            if ideal:
-                b_next, b_mid = request, request
-            else:
+            if not uniform:
+                mu_peak = c.road.peak_at(ts, dist)
+            if not ideal:
                 b_next = c.actuator.advance(brake, request, h)
                 b_mid = 0.5 * (brake + b_next)
-            n1, n2, dd = rk4_step(veh, c.curve, Environment(mu_peak, b_mid, scale), x1, x2, h)
-            sens = wss.track_edges(c.sensor, sens, ts, h, x2, n2)
+            n1, n2, dd = rk4_step(rhs, x1, x2, mu_peak, b_mid, scale, h)
+            if tone_wheel:
+                sens = wss.track_edges(c.sensor, sens, ts, h, x2, n2)
             x1, x2, dist, brake = n1, n2, dist + dd, b_next
             torque_sum += b_mid
         new = PlantState(st.k + 1, x1, x2, dist, brake, sens)

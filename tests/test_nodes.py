@@ -15,7 +15,6 @@ from ecu.config import ecu_config
 from ecu.node import EcuNode
 from plant_emulator.config import plant_config
 from plant_emulator.node import RECORD_COLUMNS, PlantNode
-from scenarios.common import read_run
 from scenarios.reader import load
 from tools.offline import bus_quantiser, simulate
 
@@ -180,24 +179,16 @@ def test_plant_rejects_and_counts_bad_brake_commands():
     attacker.shutdown()
 
 
-@pytest.mark.parametrize("name", ["paper-fig5", "paper-fig6"])
+@pytest.mark.parametrize("name", ["paper-fig5", "paper-fig6", "paper-fig7", "paper-fig8"])
 def test_lockstep_over_virtual_bus_equals_offline_sim(name):
+    """Both node shells in one thread (tools.inprocess): frames encoded, checked, decoded."""
+    from tools.inprocess import run_lockstep
+
     doc = load(name)
-    run = read_run(doc)
-    ecu_bus, plant_bus = bus_pair()
-    ecu = EcuNode(ecu_config(doc), ecu_bus)
-    th = threading.Thread(target=ecu.run, daemon=True)
-    th.start()
-    plant = PlantNode(plant_config(doc), plant_bus, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps,
-                      mode="lockstep")  # fmt: skip
-    counters = plant.run()
-    ecu.stop_requested = True
-    th.join(2)
-    ecu_bus.shutdown()
-    plant_bus.shutdown()
-    assert counters.lost == 0 and counters.rejected == 0
+    run = run_lockstep(doc)
+    assert run.plant.counters.lost == 0 and run.plant.counters.rejected == 0 and not run.ecu.rejections
     sim = simulate(doc, quantiser=bus_quantiser()).columns
-    rows = np.array(plant.rows)
+    rows = np.array(run.plant.rows)
     assert len(rows) == len(sim["t_s"])
     for i, col in enumerate(RECORD_COLUMNS):
         if col in sim and col != "omega_w_meas_radps":  # the plant records its value before rounding

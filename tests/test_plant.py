@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from plant_emulator.actuator import BrakeActuator
-from plant_emulator.dynamics import Environment, rk4_step, slip
+from plant_emulator.dynamics import make_rhs, rk4_step, slip
 from plant_emulator.plant import Driver, Plant, PlantConfig
 from plant_emulator.road import RoadProfile, RoadSegment
 from plant_emulator.sensor import SensorStatus, WheelSpeedSensor
@@ -27,9 +27,9 @@ def config(**kw) -> PlantConfig:
 
 def integrate(h: float, t_end: float, brake: float = 900.0) -> tuple[float, float]:
     x1, x2 = 20 / 0.3, 0.95 * 20 / 0.3
-    env = Environment(0.8, brake)
+    f = make_rhs(CAR, PaperCurve(0.17))
     for _ in range(round(t_end / h)):
-        x1, x2, _ = rk4_step(CAR, PaperCurve(0.17), env, x1, x2, h)
+        x1, x2, _ = rk4_step(f, x1, x2, 0.8, brake, 1.0, h)
     return x1, x2
 
 
