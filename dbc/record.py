@@ -41,6 +41,12 @@ class RowRecorder:
             self._fh.flush()
             self._pending = 0
 
+    def update_meta(self, **meta: Any) -> None:
+        """Store facts in the header now (rarely: e.g. a new fault-memory entry), so they
+        survive a node that is killed before ``close``."""
+        self._meta.update(meta)
+        self._write_meta()
+
     def close(self, **meta: Any) -> None:
         """Flush, close, and store end-of-run facts (why it ended, counters) in the header."""
         if not self._fh.closed:

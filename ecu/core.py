@@ -52,13 +52,17 @@ class EcuParams:
 class EcuInput(NamedTuple):
     """One period's measurements: wheel speed y [rad/s], whether the sensor vouches for it,
     the driver's brake demand [N m], the reference ground speed [m/s] (state feedback only),
-    and whether the shell has put the ECU in fallback."""
+    whether the shell has put the ECU in fallback, whether the sample passed the shell's
+    plausibility check (if not, the observer predicts and control goes on), and the
+    period's time t_k [s] from the frames' sequence (None: k * T)."""
 
     omega_w_radps: float
     sensor_ok: bool
     brake_demand_nm: float
     v_ref_mps: float | None = None
     fallback: bool = False
+    plausible: bool = True
+    t_s: float | None = None
 
 
 class EcuState(NamedTuple):
@@ -93,9 +97,9 @@ class EcuCore:
 
     def step(self, st: EcuState, inp: EcuInput) -> tuple[EcuState, EcuOutput]:
         p = self.p
-        t = st.k * p.period_s
+        t = st.k * p.period_s if inp.t_s is None else inp.t_s
         x1_ref = inp.v_ref_mps / p.r_w if inp.v_ref_mps is not None else None
-        if inp.sensor_ok:
+        if inp.sensor_ok and inp.plausible:
             obs, est = self.observer.step(st.observer, inp.omega_w_radps, -st.applied_nm, x1_ref)
         else:  # no wheel speed to trust: the model alone carries the estimate
             obs = self.observer.predict(st.observer, -st.applied_nm)
@@ -111,3 +115,12 @@ class EcuCore:
             mode, torque = EcuMode.ABS_ACTIVE, out.brake_torque_nm
         new = EcuState(st.k + 1, ctrl, obs, torque, est)
         return new, EcuOutput(torque, mode, est, out.slip, lam_d, out.s, out.k, out.saturated)
+
+    def skip(self, st: EcuState, periods: int) -> EcuState:
+        """Periods without a usable frame (lost on the bus): the observer predicts with the
+        torque last sent, so the estimate does not stand still while the car slows."""
+        obs = st.observer
+        for _ in range(periods):
+            obs = self.observer.predict(obs, -st.applied_nm)
+        est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
+        return st._replace(k=st.k + periods, observer=obs, estimate=est)

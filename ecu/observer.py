@@ -58,8 +58,8 @@ class StateFeedback:
         return None
 
     def step(self, state: None, y: float, u: float, x1_ref: float | None = None) -> tuple[None, Estimate]:
-        if x1_ref is None:
-            raise ValueError("state feedback needs a reference vehicle speed")
+        if x1_ref is None:  # no reference this period (the ECU is in fallback then): no information
+            return None, Estimate(y, y)
         return None, Estimate(x1_ref, y)
 
     def predict(self, state: None, u: float) -> None:

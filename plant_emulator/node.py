@@ -36,7 +36,10 @@ import dbc
 from scenarios.common import read_run
 from scenarios.reader import ScenarioError, load
 
+from scenarios.faults import Fault, parse_fault, read_faults
+
 from .config import plant_config
+from .faults import FaultInjector
 from .plant import Plant, PlantConfig, noise_samples
 from .sensor import SensorStatus
 
@@ -70,7 +73,7 @@ class PlantNode:
 
     def __init__(self, cfg: PlantConfig, bus: can.BusABC, *, end_time_s: float, stop_speed_mps: float,
                  mode: str = "lockstep", seed: int = 0, cmd_timeout_s: float = 1.0,
-                 cmd_loss_limit: int = 3) -> None:  # fmt: skip
+                 cmd_loss_limit: int = 3, faults: tuple[Fault, ...] = ()) -> None:  # fmt: skip
         self.cfg, self.bus, self.mode = cfg, bus, mode
         self.plant = Plant(cfg)
         self.n_max = int(round(end_time_s / cfg.period_s))
@@ -78,6 +81,8 @@ class PlantNode:
         self.noise = noise_samples(seed, self.n_max)
         self.cmd_timeout_s = cmd_timeout_s
         self.cmd_loss_limit = cmd_loss_limit
+        self.injector = FaultInjector(faults, cfg.period_s, seed) if faults else None
+        self._answerable = True
         self.codec = dbc.get_codec()
         self.rx = self.codec.receiver(accept=(dbc.BrakeCmd, dbc.BenchControl))
         self.counters = PlantCounters()
@@ -163,8 +168,16 @@ class PlantNode:
         self._meas = meas
         seq, ctr = k & 0xFFFF, k & 0xF
         status = dbc.SensorStatus.OK if meas.status == SensorStatus.OK else dbc.SensorStatus.DROPOUT
-        self._send(dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps))
-        self._send(dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm))
+        ref = dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps)
+        ws = dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm)
+        if self.injector is None:
+            self._send(ref)
+            self._send(ws)
+            return seq
+        frames = self.injector.period(k, ref, ws)
+        for msg in frames.messages:
+            self.bus.send(msg)
+        self._answerable = frames.answerable
         return seq
 
     def await_command(self, k: int, seq: int) -> tuple[dbc.BrakeCmd | None, bool]:
@@ -172,7 +185,10 @@ class PlantNode:
         c = self.counters
         before = self._cmds_received
         if self.mode == "lockstep":
-            cmd = self._await_answer(seq, time.monotonic() + self.cmd_timeout_s, spin=False)
+            # No answer can come to a frame the injector kept back or broke; and a silent ECU
+            # (three losses in a row) is not waited for the full timeout at every period.
+            wait = self.cmd_timeout_s if self._no_cmd_for < self.cmd_loss_limit else min(self.cmd_timeout_s, 0.01)
+            cmd = self._await_answer(seq, time.monotonic() + (wait if self._answerable else 0.0), spin=False)
             c.lost += cmd is None
             return cmd, False
         deadline = self._t0 + (k + 1) * self.cfg.period_s
@@ -203,7 +219,7 @@ class PlantNode:
             st.distance_m, meas.omega_w_radps, meas.v_ref_mps, meas.brake_demand_nm, request,
             res.brake_mean_nm, float(res.substeps), float(received), float(late),
         ))  # fmt: skip
-        if k % TRUTH_EVERY == 0:
+        if k % TRUTH_EVERY == 0 and not (self.injector is not None and self.injector.silent(plant.t(st))):
             self._send(dbc.PlantTruth(r_w * st.x1, st.x2, plant.slip(st), res.mu_peak, res.brake_mean_nm))
         c.periods += 1
         self._st = new
@@ -246,6 +262,8 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--record", type=Path, help="append the per-period ground truth here (raw .f64 + .json header)")
     p.add_argument("--wait-start", action="store_true", help="wait for BenchControl START before the first period")
     p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for START")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]",
+                   help="inject a fault into the frames this node sends (repeatable; also [[faults]] in the scenario)")
     p.add_argument("--cmd-timeout", type=float, default=1.0,
                    help="lockstep: seconds to wait for each BrakeCmd before counting it lost (long: a loss changes the result)")
     return p
@@ -257,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         doc = load(args.scenario)
         cfg = plant_config(doc)
         run = read_run(doc)
+        faults = read_faults(doc, run.period_s) + tuple(parse_fault(f, run.period_s) for f in args.fault)
     except ScenarioError as exc:
         print(f"abs-plant: error: {exc}", file=sys.stderr)
         return 2
@@ -266,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"abs-plant: error: {exc}", file=sys.stderr)
         return 2
     node = PlantNode(cfg, bus, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps, mode=args.mode,
-                     seed=args.seed, cmd_timeout_s=args.cmd_timeout)  # fmt: skip
+                     seed=args.seed, cmd_timeout_s=args.cmd_timeout, faults=faults)  # fmt: skip
 
     def stop(signum: int, frame: Any) -> None:
         node.stop_requested = True

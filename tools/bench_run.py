@@ -9,6 +9,7 @@ flushed and closed, and the results are written from what the nodes recorded.
 
 from __future__ import annotations
 
+import math
 import signal
 import subprocess
 import sys
@@ -17,14 +18,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import dbc
 from ecu.config import ecu_config
 from plant_emulator.config import plant_config
+from plant_emulator.node import RECORD_COLUMNS as PLANT_RECORD_COLUMNS
 from scenarios.common import read_run
+from scenarios.faults import Fault, read_faults
 from scenarios.reader import Document
 
 from .capture import Capture
 from .errors import BenchError
+from .faults_report import fault_summary, merge_fault_memory
 from .join import join, load_record
 from .report import write_results
 from .transport import Hub, Transport
@@ -73,6 +79,15 @@ class NodeProcess:
         except subprocess.TimeoutExpired:
             return None
 
+    killed_by_us: bool = False
+
+    def kill(self) -> None:
+        """SIGKILL, as a declared fault (the node gets no chance to write anything)."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.killed_by_us = True
+            self.proc.kill()
+            self.proc.wait()
+
     def stop(self) -> int:
         """SIGTERM (the node writes its record and exits), then SIGKILL if it hangs."""
         if self.proc is None:
@@ -105,12 +120,37 @@ def _bench_send(bus: Any, command: dbc.BenchCommand, mode: dbc.BenchMode, seq: i
     bus.send(dbc.to_message(*codec.encode(dbc.BenchControl(command, mode, seq & 0xFF, 0))))
 
 
+def _wait_period(plant_record: Path, period: int, mode: str, t_start: float, period_s: float, plant: NodeProcess) -> None:
+    """Wait until the plant has reached ``period``: on the wall clock in real time, by its
+    record's rows in lockstep (flushed every 50 periods)."""
+    while plant.proc is not None and plant.proc.poll() is None:
+        if mode == "realtime":
+            if time.monotonic() - t_start >= period * period_s:
+                return
+        else:
+            try:
+                rows = plant_record.stat().st_size // (8 * len(PLANT_RECORD_COLUMNS))
+            except OSError:
+                rows = 0
+            if rows >= period:
+                return
+        time.sleep(0.002)
+
+
 def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capture_format: str = ".log",
-              seed: int = 0, cmd_timeout_s: float = 1.0) -> BenchResult:  # fmt: skip
-    """Run the scenario over the bus and write trace, params, summary, figure and capture."""
+              seed: int = 0, cmd_timeout_s: float = 1.0, faults: tuple[Fault, ...] = ()) -> BenchResult:  # fmt: skip
+    """Run the scenario over the bus and write trace, params, summary, figure and capture.
+
+    Frame faults go to the plant (``--fault``); ``ecu_kill`` kills the ECU process at its
+    start (SIGKILL) and starts a new one after its duration; ``plant_kill`` kills the plant.
+    """
     pcfg, ecfg, run = plant_config(doc), ecu_config(doc), read_run(doc)  # refuse a bad scenario first
+    faults = read_faults(doc, run.period_s) + tuple(faults)
+    process_faults = sorted((f for f in faults if f.kind in ("ecu_kill", "plant_kill")), key=lambda f: f.start_s)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in ("plant.f64", "plant.json", "ecu.f64", "ecu.json"):
+    for stale in out.glob("ecu*.f64"):
+        stale.unlink()
+    for stale in ("plant.f64", "plant.json", *(p.name for p in out.glob("ecu*.json"))):
         (out / stale).unlink(missing_ok=True)
     interrupted = False
     notes: list[str] = []
@@ -130,25 +170,50 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         capture = Capture(out / f"capture{capture_format}", transport.bus_kwargs())
         bench_bus = capture.bus  # the bench sends on its capture connection: one hub client fewer
         scenario = str(doc.path)
-        ecu = NodeProcess("abs-ecu", [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args,
-                                      "--record", str(out / "ecu.f64")], out / "ecu.txt").start()  # fmt: skip
-        nodes.append(ecu)
-        ecu.wait_ready()
+
+        def start_ecu(i: int) -> NodeProcess:
+            name = "ecu" if i == 0 else f"ecu-{i}"
+            node = NodeProcess("abs-ecu" if i == 0 else f"abs-ecu (restart {i})",
+                               [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args,
+                                "--record", str(out / f"{name}.f64")], out / f"{name}.txt").start()  # fmt: skip
+            nodes.append(node)
+            node.wait_ready()
+            return node
+
+        ecu = start_ecu(0)
+        frame_faults = [f"{f.kind}@{f.start_s}s" + ("" if math.isinf(f.duration_s) else f"+{f.duration_s}s") + f":{f.arg}"
+                        for f in faults if f.kind not in ("ecu_kill", "plant_kill")]  # fmt: skip
         plant = NodeProcess("abs-plant", [sys.executable, "-m", "plant_emulator.node", "--scenario", scenario,
                                           *bus_args, "--mode", mode, "--seed", str(seed), "--wait-start",
-                                          "--cmd-timeout", str(cmd_timeout_s), "--record", str(out / "plant.f64")],
+                                          "--cmd-timeout", str(cmd_timeout_s), "--record", str(out / "plant.f64"),
+                                          *(a for f in frame_faults for a in ("--fault", f))],
                             out / "plant.txt").start()  # fmt: skip
         nodes.append(plant)
         plant.wait_ready()
         bmode = dbc.BenchMode.LOCKSTEP if mode == "lockstep" else dbc.BenchMode.REALTIME
         _bench_send(bench_bus, dbc.BenchCommand.START, bmode, 1)
+        t_start = time.monotonic()
+        for i, f in enumerate(process_faults, start=1):
+            _wait_period(out / "plant.f64", int(f.start_s / run.period_s), mode, t_start, run.period_s, plant)
+            if f.kind == "plant_kill":
+                plant.kill()
+                notes.append(f"fault {f.label()}: abs-plant killed")
+                break
+            ecu.kill()
+            notes.append(f"fault {f.label()}: abs-ecu killed")
+            if math.isinf(f.duration_s):
+                continue
+            _wait_period(out / "plant.f64", int(f.end_s / run.period_s), mode, t_start, run.period_s, plant)
+            ecu = start_ecu(i)
+            if mode == "lockstep":  # the new ECU must know that time is the frames' sequence
+                _bench_send(bench_bus, dbc.BenchCommand.START, bmode, 3)
         # Real time takes the scenario's duration; lockstep over a slow bus may take longer.
         budget = run.end_time_s * (3.0 if mode == "realtime" else 60.0) + 30.0
         status = plant.wait(budget)
         if status is None:
             notes.append(f"abs-plant did not finish within {budget:.0f} s")
         _bench_send(bench_bus, dbc.BenchCommand.STOP, bmode, 2)
-        if ecu.wait(5.0) is None:
+        if ecu.proc is not None and ecu.proc.poll() is None and ecu.wait(5.0) is None:
             notes.append("abs-ecu did not stop on BenchControl STOP")
     except KeyboardInterrupt:
         interrupted = True
@@ -162,22 +227,34 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         if hub is not None:
             hub.stop()
     for node in nodes:
-        if statuses.get(node.name, 0) not in (0, -signal.SIGTERM):
+        if statuses.get(node.name, 0) not in (0, -signal.SIGTERM) and not node.killed_by_us:
             notes.append(f"{node.name} failed (status {statuses[node.name]}): {node.last_line()}")
-    if interrupted:
-        # A node stopped by our SIGTERM is not a failure of the node.
-        statuses = {k: (0 if v == -signal.SIGTERM else v) for k, v in statuses.items()}
+    # A node stopped by our SIGTERM (an interruption) or killed as a declared fault is not a failure.
+    statuses = {n.name: (0 if n.killed_by_us or (interrupted and statuses[n.name] == -signal.SIGTERM) else statuses[n.name])
+                for n in nodes}  # fmt: skip
     plant_rec, plant_meta = load_record(out / "plant.f64", "plant")
-    ecu_rec, ecu_meta = load_record(out / "ecu.f64", "ECU", required=False)
+    ecu_parts = [load_record(p, "ECU", required=False) for p in sorted(out.glob("ecu*.f64"))]
+    ecu_rec = _concat([r for r, _ in ecu_parts])
     cols = join(plant_rec, ecu_rec)
     stopped = bool(plant_meta.get("stopped", False))
+    memory: dict[str, dict] = {}
+    for _, meta in ecu_parts:
+        merge_fault_memory(memory, meta.get("fault_memory", {}))
     extra = {"transport": {"interface": transport.interface, "channel": transport.channel, "why": transport.reason},
              "mode": mode, "capture": str(out / f"capture{capture_format}"), "node_status": statuses, "notes": notes,
              "plant_counters": {k: v for k, v in plant_meta.items() if k != "columns"},
-             "ecu_counters": {k: v for k, v in ecu_meta.items() if k != "columns"}}  # fmt: skip
+             "ecu_counters": [{k: v for k, v in meta.items() if k not in ("columns", "fault_memory")} for _, meta in ecu_parts],
+             **fault_summary(faults, memory, cols, run.period_s)}  # fmt: skip
     extra.update(_capture_checks(out / f"capture{capture_format}"))
     summary = write_results(out, doc.name, cols, pcfg, ecfg, stopped, extra)
     return BenchResult(summary, statuses, interrupted, notes)
+
+
+def _concat(records: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    records = [r for r in records if r]
+    if not records:
+        return {}
+    return {k: np.concatenate([r[k] for r in records]) for k in records[0]}
 
 
 def _capture_checks(path: Path) -> dict[str, Any]:

@@ -13,12 +13,15 @@ from dataclasses import dataclass
 
 import can
 
-import dbc
 from ecu.config import ecu_config
+from ecu.node import RECORD_COLUMNS as ECU_RECORD_COLUMNS
 from ecu.node import EcuNode
 from plant_emulator.config import plant_config
 from plant_emulator.node import PlantNode
 from scenarios.common import read_run
+from scenarios.faults import Fault, read_faults
+
+from .faults_report import merge_fault_memory
 from scenarios.reader import Document
 
 _channels = itertools.count()
@@ -30,6 +33,21 @@ class InProcessRun:
     ecu: EcuNode
     periods: int
     wall_s: float
+    ecu_restarts: int = 0
+    fault_memory: dict | None = None  # merged over ECU restarts
+
+    def trace(self) -> dict:
+        """The joined trace (the columns of ``abs-bench sim``), from the nodes' in-memory rows."""
+        import numpy as np
+
+        from plant_emulator.node import RECORD_COLUMNS as PLANT_COLUMNS
+
+        from .join import join
+
+        p = np.array(self.plant.rows, dtype=float).reshape(len(self.plant.rows), len(PLANT_COLUMNS))
+        rows = self._ecu_rows
+        e = np.array(rows, dtype=float).reshape(len(rows), len(ECU_RECORD_COLUMNS))
+        return join({c: p[:, i] for i, c in enumerate(PLANT_COLUMNS)}, {c: e[:, i] for i, c in enumerate(ECU_RECORD_COLUMNS)})
 
     @property
     def realtime_factor(self) -> float:
@@ -37,25 +55,51 @@ class InProcessRun:
         return self.periods * self.plant.cfg.period_s / self.wall_s if self.wall_s > 0 else float("inf")
 
 
-def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None) -> InProcessRun:
-    """Run the scenario in lockstep through both node shells on a virtual bus."""
+def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None,
+                 faults: tuple[Fault, ...] = ()) -> InProcessRun:  # fmt: skip
+    """Run the scenario in lockstep through both node shells on a virtual bus.
+
+    Frame faults go to the plant's injector; ``ecu_kill`` is played by not handing frames
+    to the ECU for its duration and then starting a fresh ECU (a restart: no state kept);
+    ``plant_kill`` ends the run at its start.
+    """
     run = read_run(doc)
+    faults = read_faults(doc, run.period_s) + tuple(faults)
     channel = f"abs-bench-inprocess-{next(_channels)}"
     plant_bus = can.Bus(interface="virtual", channel=channel)
     ecu_bus = can.Bus(interface="virtual", channel=channel)
     try:
         plant = PlantNode(plant_config(doc), plant_bus, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps,
-                          mode="lockstep", seed=seed)  # fmt: skip
-        ecu = EcuNode(ecu_config(doc), ecu_bus)
+                          mode="lockstep", seed=seed, faults=faults)  # fmt: skip
+        ecfg = ecu_config(doc)
+        ecu = EcuNode(ecfg, ecu_bus)
         ecu.lockstep = True
+        ecu_rows: list = ecu.rows
+        memory: dict[str, dict] = {}
+        restarts = 0
+        kills = [f for f in faults if f.kind == "ecu_kill"]
+        plant_kill = min((f.start_s for f in faults if f.kind == "plant_kill"), default=None)
         n = plant.n_max if max_periods is None else min(plant.n_max, max_periods)
         t0 = time.perf_counter()
         plant.begin()
         k = 0
         for k in range(n):
+            t = k * run.period_s
+            if plant_kill is not None and t >= plant_kill:
+                break
             seq = plant.send_period(k)
+            dead = any(f.active(t) for f in kills)
+            if dead and ecu is not None:
+                merge_fault_memory(memory, ecu.memory.as_dict())
+                ecu = None  # killed: its frames still arrive at the bus, nobody reads them
+            elif not dead and ecu is None:
+                ecu = EcuNode(ecfg, ecu_bus)  # restarted: a fresh process knows nothing
+                ecu.lockstep = True
+                ecu.rows = ecu_rows
+                restarts += 1
             while (m := ecu_bus.recv(0)) is not None:
-                ecu.handle(m)
+                if ecu is not None:
+                    ecu.handle(m)
             while (m := plant_bus.recv(0)) is not None:
                 plant._handle(m)
             cmd = plant._pending if plant._pending is not None and plant._pending.seq == seq else None
@@ -63,10 +107,11 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
             if not plant.end_period(k, seq, cmd, False):
                 break
         wall = time.perf_counter() - t0
-        return InProcessRun(plant, ecu, plant.counters.periods, wall)
+        if ecu is not None:
+            merge_fault_memory(memory, ecu.memory.as_dict())
+        result = InProcessRun(plant, ecu, plant.counters.periods, wall, restarts, memory)
+        result._ecu_rows = ecu_rows
+        return result
     finally:
         plant_bus.shutdown()
         ecu_bus.shutdown()
-
-
-__all__ = ["InProcessRun", "run_lockstep", "dbc"]

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from scenarios.faults import KINDS, parse_fault
 from scenarios.reader import builtin_names, load
 
 from ..transport import choose
@@ -27,13 +28,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=(".log", ".asc", ".blf"), default=".log", help="capture format (candump .log by default)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
     p.add_argument("--cmd-timeout", type=float, default=1.0, help="lockstep: seconds the plant waits for each BrakeCmd")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]",
+                   help="inject a fault (repeatable; also [[faults]] in the scenario); kinds: " + ", ".join(KINDS))
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..bench_run import run_bench  # heavy imports (matplotlib) only when run
 
+    from scenarios.common import read_run
+
     doc = load(args.scenario)
+    period = read_run(doc).period_s
+    faults = tuple(parse_fault(f, period) for f in args.fault)
     transport = choose(args.interface, args.channel)
     if transport.interface == "virtual":
         from ..errors import BenchError
@@ -42,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     mode = args.mode or ("realtime" if transport.interface == "socketcan" else "lockstep")
     print(f"abs-bench run: {transport.reason}; mode {mode}{'' if args.mode else ' (default for this transport)'}", flush=True)
     result = run_bench(doc, transport, mode=mode, out=args.out, capture_format=args.format, seed=args.seed,
-                       cmd_timeout_s=args.cmd_timeout)  # fmt: skip
+                       cmd_timeout_s=args.cmd_timeout, faults=faults)  # fmt: skip
     print(json.dumps(result.summary, indent=2))
     for note in result.notes:
         print(f"abs-bench run: {note}")

@@ -1,0 +1,81 @@
+"""(a) The floor: the transport's own round trip, answered by a responder that does nothing.
+
+    python -m tools.benchmark.floor --interface socketcan --channel vcan0
+    python -m tools.benchmark.floor --interface remote --channel 127.0.0.1:PORT
+
+On socketcan the responder is a raw ``AF_CAN`` socket from the standard library (no
+python-can): it receives every frame and sends each WheelSpeed (0x0B0) back unchanged
+under 0x0A0. On the remote hub it is a python-can remote client that does the same with
+the received ``can.Message`` itself (no decode, no new message). It receives the
+VehicleSpeedRef frames too, as the other peers do, and only echoes WheelSpeed.
+
+Only the standard library is imported at the top (python-can only for the remote one):
+inside the QEMU guest every import costs seconds, and this module runs there as a process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import struct
+import sys
+from typing import Any
+
+REQUEST_ID = 0x0B0
+ANSWER_ID = 0x0A0
+CAN_FRAME = struct.Struct("=IB3x8s")  # struct can_frame: id, dlc, pad, data
+
+
+def serve_raw(channel: str) -> None:
+    """Echo WheelSpeed on a raw AF_CAN socket until SIGTERM."""
+    import socket
+
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    s.bind((channel,))
+    print(f"floor: ready on {channel} (raw AF_CAN socket)", flush=True)
+    recv, send, unpack, pack = s.recv, s.send, CAN_FRAME.unpack, CAN_FRAME.pack
+    while True:
+        can_id, dlc, data = unpack(recv(CAN_FRAME.size))
+        if can_id == REQUEST_ID:
+            send(pack(ANSWER_ID, dlc, data))
+
+
+def serve_remote(channel: str) -> None:
+    """Echo WheelSpeed as a python-can remote client until SIGTERM."""
+    import can
+
+    bus = can.Bus(interface="remote", channel=channel)
+    print(f"floor: ready on {bus.channel_info} (python-can remote client, raw)", flush=True)
+    recv, send = bus.recv, bus.send
+    try:
+        while True:
+            m = recv(1.0)
+            if m is not None and m.arbitration_id == REQUEST_ID:
+                m.arbitration_id = ANSWER_ID
+                send(m)
+    finally:
+        bus.shutdown()
+
+
+def argv(python: str, interface: str, channel: str) -> list[str]:
+    """The command line that starts this responder."""
+    return [python, "-m", "tools.benchmark.floor", "--interface", interface, "--channel", channel]
+
+
+def main(args: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.benchmark.floor", description=__doc__.splitlines()[0])
+    p.add_argument("--interface", choices=("socketcan", "remote"), required=True)
+    p.add_argument("--channel", required=True, help="vcan0, or HOST:PORT of the hub")
+    a = p.parse_args(args)
+
+    def stop(signum: int, frame: Any) -> None:
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    (serve_raw if a.interface == "socketcan" else serve_remote)(a.channel)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""The bench's report: headline figures, targets (pass/fail), a markdown table, ``bench.json``.
+
+Every ratio is taken between figures of the same run (``suite.run``'s document); nothing is
+compared with a remembered number. A target whose figures were not both measured is
+reported as not checked (``pass`` None), never as passed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+# Targets (the lead's): ECU reaction p99 <= 5x the floor's and below the naive echo's;
+# one ECU step <= 20 us; lockstep in one process >= 50x real time; plant jitter p99
+# within 2x of cangen's.
+REACTION_OVER_FLOOR_MAX = 5.0
+STEP_MAX_US = 20.0
+INPROCESS_FACTOR_MIN = 50.0
+JITTER_OVER_CANGEN_MAX = 2.0
+PEERS = (("floor", "raw round trip (floor)"), ("naive", "naive echo"), ("ecu", "abs-ecu reaction"))
+
+
+def _get(doc: dict[str, Any], *keys: str) -> Any:
+    for k in keys:
+        if not isinstance(doc, dict) or doc.get(k) is None:
+            return None
+        doc = doc[k]
+    return doc
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return a / b if a is not None and b is not None and b > 0 else None
+
+
+def headline(doc: dict[str, Any]) -> dict[str, Any]:
+    """The flat figures of ``bench.json`` (None where not measured)."""
+    floor = _get(doc, "reaction", "floor", "stats", "p99_us")
+    naive = _get(doc, "reaction", "naive", "stats", "p99_us")
+    ecu = _get(doc, "reaction", "ecu", "stats", "p99_us")
+    return {
+        "raw_roundtrip_p99_us": floor,
+        "naive_echo_p99_us": naive,
+        "ecu_reaction_p99_us": ecu,
+        "ecu_over_floor_p99": _ratio(ecu, floor),
+        "ecu_over_naive_p99": _ratio(ecu, naive),
+        "ecu_step_us": _get(doc, "step_cost", "sliding", "mean_us"),  # the default feedback
+        "ecu_step_us_by_feedback": {k: v["mean_us"] for k, v in (doc.get("step_cost") or {}).items() if v},
+        "lockstep_realtime_factor": _get(doc, "lockstep", "inprocess", "realtime_factor"),
+        "plant_jitter_p99_us": _get(doc, "jitter", "plant", "cycle", "jitter_p99_us"),
+        "cangen_jitter_p99_us": _get(doc, "jitter", "cangen", "cycle", "jitter_p99_us"),
+    }
+
+
+def _target(name: str, wanted: str, measured: str, ok: bool | None, why: str = "") -> dict[str, Any]:
+    return {"target": name, "wanted": wanted, "measured": measured, "pass": ok, "note": why}
+
+
+def _fmt(x: float | None, spec: str = ".0f", unit: str = "") -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{format(x, spec)}{unit}"
+
+
+def targets(doc: dict[str, Any], h: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per target, pass True/False, or None when its figures are missing."""
+    rows = []
+    ecu, floor, naive = h["ecu_reaction_p99_us"], h["raw_roundtrip_p99_us"], h["naive_echo_p99_us"]
+    ratio = h["ecu_over_floor_p99"]
+    rows.append(_target("ECU reaction p99 vs floor", f"<= {REACTION_OVER_FLOOR_MAX:g}x floor p99",
+                        f"{_fmt(ratio, '.2f')}x ({_fmt(ecu)} / {_fmt(floor)} us)",
+                        None if ratio is None else ratio <= REACTION_OVER_FLOOR_MAX))  # fmt: skip
+    rows.append(_target("ECU reaction p99 vs naive echo", "< naive echo p99",
+                        f"{_fmt(h['ecu_over_naive_p99'], '.2f')}x ({_fmt(ecu)} / {_fmt(naive)} us)",
+                        None if ecu is None or naive is None else ecu < naive))  # fmt: skip
+    for fb, cost in (doc.get("step_cost") or {}).items():
+        if cost:
+            rows.append(_target(f"one ECU step ({fb})", f"mean <= {STEP_MAX_US:g} us",
+                                f"{cost['mean_us']:.1f} us (p99 {cost['p99_us']:.1f})", cost["mean_us"] <= STEP_MAX_US))  # fmt: skip
+    f = h["lockstep_realtime_factor"]
+    rows.append(_target("lockstep in one process", f">= {INPROCESS_FACTOR_MIN:g}x real time", f"{_fmt(f, '.1f')}x",
+                        None if f is None else f >= INPROCESS_FACTOR_MIN))  # fmt: skip
+    pj, cj = h["plant_jitter_p99_us"], h["cangen_jitter_p99_us"]
+    jr = _ratio(pj, cj)
+    why = "" if cj is not None else ((doc.get("skipped") or {}).get("jitter:cangen") or "cangen not measured")
+    rows.append(_target("plant jitter p99 vs cangen", f"<= {JITTER_OVER_CANGEN_MAX:g}x cangen p99",
+                        f"{_fmt(jr, '.2f')}x ({_fmt(pj)} / {_fmt(cj)} us)",
+                        None if jr is None else jr <= JITTER_OVER_CANGEN_MAX, why))  # fmt: skip
+    return rows
+
+
+def finish(doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` with its headline figures and targets added (flat keys first)."""
+    h = headline(doc)
+    return {**h, **doc, "targets": targets(doc, h)}
+
+
+def _verdict(ok: bool | None) -> str:
+    return "not checked" if ok is None else ("PASS" if ok else "FAIL")
+
+
+def table(doc: dict[str, Any]) -> str:
+    """The report as markdown: reactions, jitter, lockstep, step cost, profile, targets."""
+    t, m = doc["transport"], doc["machine"]
+    lines = [
+        f"## abs-bench bench: {t['interface']} ({t['why']})",
+        "",
+        f"machine: {m['cpu_model']}, {m['cores']} cores, {m['python']}, {m['kernel']}, "
+        f"{'inside the QEMU guest' if m['inside_guest'] else 'on the host'}; load average "
+        f"{m.get('load_average_1_5_15')} at start, {m.get('load_average_at_end')} at the end",
+        f"driver: {doc['driver']}; {doc['frames']} periods per peer after {doc['warmup']} warm-up",
+        "",
+        "| reaction WheelSpeed -> answer [us] | n | p50 | p90 | p99 | p99.9 | max | unanswered |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for key, label in PEERS:
+        r = _get(doc, "reaction", key)
+        if r is None:
+            lines.append(f"| {label} | - | - | - | - | - | - | {_why(doc, 'reaction:' + key)} |")
+            continue
+        s = r["stats"]
+        lines.append(f"| {label}: {r['what']} | {s['n']} | {_fmt(s['p50_us'])} | {_fmt(s['p90_us'])} | "
+                     f"{_fmt(s['p99_us'])} | {_fmt(s['p999_us'])} | {_fmt(s['max_us'])} | {r['unanswered']} |")  # fmt: skip
+    lines += ["", f"p99 ratios, this run: ECU / floor {_fmt(doc['ecu_over_floor_p99'], '.2f')}x, "
+                  f"ECU / naive {_fmt(doc['ecu_over_naive_p99'], '.2f')}x", ""]  # fmt: skip
+
+    lines += ["| cycle of 0x0B0 at 1 ms [us] | frames | mean period | jitter p99 | jitter max | gaps |",
+              "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for key, label in (("plant", "abs-plant --mode realtime (with abs-ecu)"), ("cangen", "cangen -g 1")):
+        j = _get(doc, "jitter", key)
+        if j is None:
+            lines.append(f"| {label} | - | - | - | - | {_why(doc, 'jitter:' + key)} |")
+            continue
+        c = j["cycle"]
+        lines.append(f"| {label} | {c['frames']} | {_fmt(c['mean_period_us'], '.1f')} | {_fmt(c['jitter_p99_us'])} | "
+                     f"{_fmt(c['jitter_max_us'])} | {c['gaps']} |")  # fmt: skip
+
+    lines += ["", "| lockstep (paper-fig5) | periods | steps/s | x real time | loop wall [s] | whole run [s] |",
+              "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for key in ("cores", "inprocess", "remote", "socketcan"):
+        r = _get(doc, "lockstep", key)
+        if r is None:
+            lines.append(f"| {key} | - | - | - | - | {_why(doc, 'lockstep:' + key)} |")
+            continue
+        lines.append(f"| {key}: {r['what']} | {r['periods']} | {_fmt(r['steps_per_s'])} | "
+                     f"{_fmt(r['realtime_factor'], '.1f')} | {_fmt(r['wall_s'], '.3f')} | {_fmt(r['total_wall_s'], '.1f')} |")  # fmt: skip
+
+    lines += ["", "| EcuCore.step [us] | scenario | calls | mean | p50 | p99 | max |", "|---|---|---:|---:|---:|---:|---:|"]
+    for fb, c in (doc.get("step_cost") or {}).items():
+        if c:
+            lines.append(f"| {fb} | {c['scenario']} | {c['calls']} | {c['mean_us']:.2f} | {c['p50_us']:.2f} | "
+                         f"{c['p99_us']:.2f} | {c['max_us']:.0f} |")  # fmt: skip
+    if not doc.get("step_cost"):
+        lines.append(f"| - | | | | | | {_why(doc, 'step_cost')} |")
+
+    p = doc.get("frame_profile")
+    if p:
+        lines += ["", f"ECU per period, in process on {p['transport']} ({p['periods']} periods: 2 frames in, "
+                      f"{p['frames_sent_per_period']:.1f} out) [us, mean]:", "",
+                  "| " + " | ".join(p["sections_us"]) + " | sum | handle p50 | handle p99 | plain handle mean / p99 |",
+                  "|" + "---:|" * (len(p["sections_us"]) + 4)]  # fmt: skip
+        lines.append("| " + " | ".join(f"{v:.1f}" for v in p["sections_us"].values()) +
+                     f" | {p['total_us']:.1f} | {p['handle_p50_us']:.1f} | {p['handle_p99_us']:.1f} | "
+                     f"{p['plain_handle_mean_us']:.1f} / {p['plain_handle_p99_us']:.1f} |")  # fmt: skip
+
+    lines += ["", "| target | wanted | measured | verdict |", "|---|---|---|---|"]
+    for row in doc["targets"]:
+        note = f" ({row['note']})" if row["note"] else ""
+        lines.append(f"| {row['target']} | {row['wanted']} | {row['measured']} | {_verdict(row['pass'])}{note} |")
+    for name, err in (doc.get("errors") or {}).items():
+        lines.append(f"\nERROR {name}: {err}")
+    lines.append(f"\nwall time {doc['wall_s']:.0f} s")
+    return "\n".join(lines)
+
+
+def _why(doc: dict[str, Any], stage: str) -> str:
+    return (doc.get("skipped") or {}).get(stage) or (doc.get("errors") or {}).get(stage) or "not run"
+
+
+def write(doc: dict[str, Any], out: Path) -> Path:
+    """``out/bench.json`` (NaN written as null)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "bench.json"
+    path.write_text(json.dumps(_clean(doc), indent=2) + "\n")
+    return path
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x

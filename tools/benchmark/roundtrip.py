@@ -1,0 +1,198 @@
+"""(a)-(c): one driver and one measurement method for every peer that answers WheelSpeed.
+
+The driver (this process, on its own bus connection) sends one period's frames,
+``VehicleSpeedRef`` then ``WheelSpeed`` with seq k (encoded with ``dbc.get_codec()``,
+counters ``k & 0xF``, values from an offline run of the scenario), waits until it has
+received the answer with seq k (or ``answer_timeout_s``), pauses ``pause_s`` (1 ms), and
+sends period k + 1. Closed loop, so frames never queue up behind a slow peer, and every
+peer gets the same traffic whatever its speed.
+
+The reaction time is measured by a separate sniffing connection (``tools.capture.Capture``,
+a candump .log): the receive time of the answer minus that of the WheelSpeed it answers,
+both stamped as candump stamps them (on socketcan the kernel's SO_TIMESTAMPNS through
+python-can's socketcan bus; on the remote hub the hub's own time.time() when the frame
+entered its bus, which every client receives). Answers are paired by the 16-bit seq in
+bytes 2..3, where WheelSpeed_Seq and BrakeCmd_Seq both sit, and which the floor's raw
+echo carries back unchanged: one pairing for the three peers, none of which needs a valid
+CRC. Every answer goes out under BrakeCmd's identifier (0x0A0), the floor's too, so
+all three have the same priority. The first ``warmup`` periods are sent but not counted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+import dbc
+from tools.bench_run import NodeProcess
+from tools.capture import Capture
+from tools.capture_analysis import read_capture
+from tools.latency import ReactionStats
+from tools.transport import Transport
+
+from .inputs import OfflineInputs
+
+REQUEST_ID = 0x0B0  # WheelSpeed
+ANSWER_ID = 0x0A0  # BrakeCmd: the ECU's answer, and the ID the floor and the echo answer under
+PAUSE_S = 1e-3
+WARMUP = 50
+SETTLE_S = 0.2  # after the last answer, before the sniffer stops: its last frames arrive
+
+
+def seq_of(data: bytes | bytearray) -> int:
+    """The 16-bit seq in bytes 2..3 (Intel), as WheelSpeed_Seq and BrakeCmd_Seq carry it."""
+    return data[2] | (data[3] << 8)
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Requests paired with their first answer, from one sniffer's capture [us]."""
+
+    requests: int
+    answered: int
+    extra_answers: int  # answers beyond the first for one request
+    unknown_answers: int  # answers to a seq not requested (or already superseded)
+    reaction_us: np.ndarray  # per answered request, in order
+
+    @property
+    def unanswered(self) -> int:
+        return self.requests - self.answered
+
+
+def pair_by_seq(t_us: np.ndarray, ids: np.ndarray, seq: np.ndarray, *, skip: int = 0,
+                request_id: int = REQUEST_ID, answer_id: int = ANSWER_ID) -> Pairs:  # fmt: skip
+    """Pair each request with the first answer after it that carries its seq.
+
+    Frames are in receive order; a request supersedes an earlier one with the same seq
+    value (a wrap), so an answer pairs with the newest request of its seq. The first
+    ``skip`` requests (the warm-up) are paired but not counted.
+    """
+    latest: dict[int, int] = {}  # seq value -> index of its newest request
+    first_answer: list[int] = []  # per request: capture index of its first answer, or -1
+    req_index: list[int] = []
+    extra = unknown = 0
+    for i, (ident, s) in enumerate(zip(ids.tolist(), seq.tolist())):
+        if ident == request_id:
+            latest[s] = len(req_index)
+            req_index.append(i)
+            first_answer.append(-1)
+        elif ident == answer_id:
+            r = latest.get(s)
+            if r is None:
+                unknown += 1
+            elif first_answer[r] >= 0:
+                extra += 1
+            else:
+                first_answer[r] = i
+    req = np.asarray(req_index[skip:], dtype=np.int64)
+    ans = np.asarray(first_answer[skip:], dtype=np.int64)
+    ok = ans >= 0
+    reaction = (t_us[ans[ok]] - t_us[req[ok]]).astype(np.float64)
+    return Pairs(len(req), int(ok.sum()), extra, unknown, reaction)
+
+
+def request_messages(inputs: OfflineInputs, n: int) -> list[tuple[can.Message, can.Message]]:
+    """Periods 0..n-1 as (VehicleSpeedRef, WheelSpeed) messages, the run's inputs cycled."""
+    codec = dbc.get_codec()
+    out = []
+    m = len(inputs)
+    for k in range(n):
+        j = k % m
+        seq, ctr = k & 0xFFFF, k & 0xF
+        status = dbc.SensorStatus.OK if inputs.sensor_ok[j] else dbc.SensorStatus.DROPOUT
+        vsr = dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, float(inputs.v_ref_mps[j]))
+        ws = dbc.WheelSpeed(ctr, status, seq, float(inputs.omega_w_radps[j]), float(inputs.brake_demand_nm[j]))
+        out.append((dbc.to_message(*codec.encode(vsr)), dbc.to_message(*codec.encode(ws))))
+    return out
+
+
+@dataclass(frozen=True)
+class DriveStats:
+    sent: int
+    timeouts: int  # periods whose answer the driver did not see in time
+    wall_s: float
+
+
+def drive(bus: can.BusABC, periods: list[tuple[can.Message, can.Message]], *, pause_s: float = PAUSE_S,
+          answer_timeout_s: float = 0.5) -> DriveStats:  # fmt: skip
+    """Send each period, wait for its answer, pause; see the module doc."""
+    timeouts = 0
+    t0 = time.perf_counter()
+    for vsr, ws in periods:
+        want = seq_of(ws.data)
+        bus.send(vsr)
+        bus.send(ws)
+        deadline = time.monotonic() + answer_timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            m = bus.recv(left) if left > 0 else None
+            if m is None:
+                timeouts += 1
+                break
+            if m.arbitration_id == ANSWER_ID and len(m.data) >= 4 and seq_of(m.data) == want:
+                break
+        time.sleep(pause_s)
+    return DriveStats(len(periods), timeouts, time.perf_counter() - t0)
+
+
+@dataclass
+class RoundTrip:
+    """One peer's measurement: its reaction-time distribution and the counts behind it."""
+
+    peer: str
+    what: str
+    frames: int
+    stats: ReactionStats
+    requests: int
+    answered: int
+    unanswered: int
+    extra_answers: int
+    unknown_answers: int
+    driver_timeouts: int
+    wall_s: float
+    capture: str
+    notes: list[str] = field(default_factory=list)
+    reaction_us: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready data (the per-period times stay in the capture)."""
+        d = asdict(self)
+        del d["reaction_us"]
+        return d
+
+
+def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, periods: list[tuple[can.Message, can.Message]],
+                 out: Path, *, warmup: int = WARMUP, ready_timeout_s: float = 120.0) -> RoundTrip:  # fmt: skip
+    """Start the peer process, sniff, drive ``periods``, stop; pair and summarise."""
+    out.mkdir(parents=True, exist_ok=True)
+    node = NodeProcess(peer, argv, out / f"{peer}.txt")
+    capture: Capture | None = None
+    bus: can.BusABC | None = None
+    notes: list[str] = []
+    path = out / f"{peer}.log"
+    try:
+        node.start()
+        node.wait_ready(ready_timeout_s)
+        capture = Capture(path, transport.bus_kwargs())
+        bus = can.Bus(**transport.bus_kwargs())
+        stats = drive(bus, periods)
+        time.sleep(SETTLE_S)
+    finally:
+        if bus is not None:
+            bus.shutdown()
+        if capture is not None:
+            capture.stop()
+        status = node.stop()
+    if status not in (0, -15):
+        notes.append(f"{peer} exited with status {status}: {node.last_line()}")
+    cap = read_capture(path)
+    seq = (cap.data[:, 2].astype(np.int64) | (cap.data[:, 3].astype(np.int64) << 8))
+    pairs = pair_by_seq(cap.t_us, cap.arbitration_id, seq, skip=warmup)
+    return RoundTrip(peer, what, len(periods) - warmup, ReactionStats.of(pairs.reaction_us), pairs.requests, pairs.answered,
+                     pairs.unanswered, pairs.extra_answers, pairs.unknown_answers, stats.timeouts, stats.wall_s,
+                     str(path), notes, pairs.reaction_us)  # fmt: skip

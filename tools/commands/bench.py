@@ -1,0 +1,73 @@
+"""``abs-bench bench``: the bench's timing, measured side by side in one run.
+
+    abs-bench bench --out out/bench                 # socketcan on vcan0 if present, else the hub
+    abs-bench bench --out out/bench --vm            # the same inside the QEMU guest (vcan0)
+    abs-bench bench --out out/bench --frames 500    # fewer periods per peer
+
+Prints a markdown table and writes ``DIR/bench.json`` (see ``tools.benchmark``). Exits 0
+when every measurement ran, 1 when one failed, and with ``--strict`` also 1 when a target
+is missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import BenchError
+from ..transport import choose
+
+GUEST_TIMEOUT_S = 900.0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="measure the transport's floor, a naive echo, the ECU, jitter, lockstep speed",
+                       description="Measure, side by side in one run: the transport's raw round trip, a naive "
+                                   "python-can + cantools echo and abs-ecu (reaction-time percentiles), the plant's "
+                                   "1 ms cycle jitter (and cangen's where vcan exists), lockstep speed per "
+                                   "transport and the ECU step's CPU time; print a markdown table and write "
+                                   "DIR/bench.json.")  # fmt: skip
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--vm", action="store_true", help="run the whole bench inside the QEMU guest (real SocketCAN, vcan0)")
+    p.add_argument("--interface", choices=("socketcan", "remote"),
+                   help="default: socketcan on vcan0 when present, else the remote hub")  # fmt: skip
+    p.add_argument("--frames", type=int, default=3000, metavar="N", help="periods driven per peer (default 3000)")
+    p.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
+    p.add_argument("--vm-timeout", type=float, default=GUEST_TIMEOUT_S, metavar="S",
+                   help=f"with --vm: kill the guest after S seconds (default {GUEST_TIMEOUT_S:g})")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.frames < 1:
+        raise BenchError(f"--frames must be at least 1, not {args.frames}")
+    if args.vm:
+        return _in_guest(args)
+    from ..benchmark import report, suite  # heavy imports only when run
+
+    transport = choose(args.interface, None)
+    print(f"abs-bench bench: {transport.reason}", flush=True)
+    doc = report.finish(suite.run(args.out, transport, frames=args.frames, log=lambda s: print(s, flush=True)))
+    path = report.write(doc, args.out)
+    print()
+    print(report.table(doc))
+    print(f"\nwrote {path}")
+    if doc["errors"]:
+        return 1
+    return 1 if args.strict and any(t["pass"] is False for t in doc["targets"]) else 0
+
+
+def _in_guest(args: argparse.Namespace) -> int:
+    from .. import vcan_vm
+
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    argv = [sys.executable, "-m", "tools.cli", "bench", "--out", str(out), "--frames", str(args.frames)]
+    if args.interface:
+        argv += ["--interface", args.interface]
+    if args.strict:
+        argv.append("--strict")
+    print(f"abs-bench bench: running inside the QEMU guest: {' '.join(argv[1:])}", flush=True)
+    repo = Path(__file__).resolve().parents[2]
+    return vcan_vm.run_in_guest(argv, timeout_s=args.vm_timeout, cwd=str(repo))
