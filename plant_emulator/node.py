@@ -44,6 +44,7 @@ from .plant import Plant, PlantConfig, noise_samples
 from .sensor import SensorStatus
 
 TRUTH_EVERY = 10  # PlantTruth every 10 periods (10 ms at 1 ms)
+SOAK_PAUSE_PERIODS = 30  # silence between the stops of a soak: longer than the ECU's timeout
 SPIN_S = 200e-6  # the last 200 us before a deadline are spun, not slept (sleep overshoots)
 
 RECORD_COLUMNS = (
@@ -162,11 +163,13 @@ class PlantNode:
         self._no_cmd_for = 0
         self._t0 = time.monotonic()
 
-    def send_period(self, k: int) -> int:
-        """Read the sensors at t_k and send VehicleSpeedRef and WheelSpeed; returns the seq."""
+    def send_period(self, k: int, n: int | None = None) -> int:
+        """Read the sensors at t_k and send VehicleSpeedRef and WheelSpeed; returns the seq.
+        ``n`` numbers the period on the bus (it runs on across the stops of a soak)."""
         self._st, meas = self.plant.measure(self._st, *self.noise[k])
         self._meas = meas
-        seq, ctr = k & 0xFFFF, k & 0xF
+        n = k if n is None else n
+        seq, ctr = n & 0xFFFF, n & 0xF
         status = dbc.SensorStatus.OK if meas.status == SensorStatus.OK else dbc.SensorStatus.DROPOUT
         ref = dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps)
         ws = dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm)
@@ -228,17 +231,35 @@ class PlantNode:
             return False
         return True
 
-    def run(self) -> PlantCounters:
-        """The node's loop: one period after the other until the stop, the end time or STOP."""
-        self.begin()
-        for k in range(self.n_max):
-            if self.stop_requested:
-                break
-            seq = self.send_period(k)
-            cmd, late = self.await_command(k, seq)
-            if not self.end_period(k, seq, cmd, late):
-                break
-        return self.counters
+    def run(self, soak_until_s: float | None = None) -> PlantCounters:
+        """The node's loop: one period after the other until the stop, the end time or STOP.
+
+        With ``soak_until_s`` the stop is repeated until that much wall time has passed: after
+        each stop the plant is silent for ``SOAK_PAUSE_PERIODS`` (the ECU times out and, when
+        frames return, starts afresh), then a new stop begins; the sequence number runs on,
+        so the capture of a soak is one unbroken sequence.
+        """
+        t_end = None if soak_until_s is None else time.monotonic() + soak_until_s
+        base = 0
+        self.stops = 0
+        while True:
+            self.begin()
+            for k in range(self.n_max):
+                if self.stop_requested:
+                    break
+                seq = self.send_period(k, base + k)
+                cmd, late = self.await_command(k, seq)
+                if not self.end_period(k, seq, cmd, late):
+                    break
+            self.stops += 1
+            base += self.counters.periods - base
+            if t_end is None or self.stop_requested or time.monotonic() >= t_end:
+                return self.counters
+            pause_until = time.monotonic() + SOAK_PAUSE_PERIODS * self.cfg.period_s
+            while time.monotonic() < pause_until and not self.stop_requested:
+                msg = self.bus.recv(max(0.0, pause_until - time.monotonic()))
+                if msg is not None:
+                    self._handle(msg)
 
     def record_to(self, path: Path) -> None:
         """Append the ground truth of every period to ``path`` as it is computed."""
@@ -264,6 +285,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for START")
     p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]",
                    help="inject a fault into the frames this node sends (repeatable; also [[faults]] in the scenario)")
+    p.add_argument("--soak", type=float, metavar="SECONDS", help="repeat the stop until this much wall time has passed")
     p.add_argument("--cmd-timeout", type=float, default=1.0,
                    help="lockstep: seconds to wait for each BrakeCmd before counting it lost (long: a loss changes the result)")
     return p
@@ -300,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.wait_start and not node.wait_start(args.start_timeout):
             print("abs-plant: no START from the bench; stopping", file=sys.stderr)
             return 3
-        c = node.run()
+        c = node.run(args.soak)
         print(f"abs-plant: {c.periods} periods, {c.lost} commands lost, {c.late} late, {c.rejected} rejected, "
               f"{c.unknown_ids} unknown IDs, {c.late_periods} late periods", flush=True)  # fmt: skip
     except can.CanError as exc:
