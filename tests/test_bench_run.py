@@ -111,6 +111,8 @@ def test_exit_status_is_nonzero_when_a_node_failed(tmp_path):
         ecu_pid = int(r.stdout.split()[0]) if r.stdout.strip() else None
         time.sleep(0.05)
     assert ecu_pid is not None
+    while time.monotonic() < deadline and "ready on" not in _text(out / "plant.txt"):
+        time.sleep(0.05)  # both nodes up: the run has begun
     time.sleep(1.0)
     os.kill(ecu_pid, signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=120)

@@ -33,7 +33,7 @@ from .errors import BenchError
 from .faults_report import fault_summary, merge_fault_memory
 from .join import join, load_record
 from .report import write_results
-from .transport import Hub, Transport
+from .transport import Hub, Transport, terminate
 
 READY_TIMEOUT_S = 20.0
 
@@ -92,15 +92,9 @@ class NodeProcess:
         """SIGTERM (the node writes its record and exits), then SIGKILL if it hangs."""
         if self.proc is None:
             return 0
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        status = terminate(self.proc)
         self._fh.close()
-        return int(self.proc.returncode)
+        return status
 
 
 @dataclass

@@ -54,6 +54,18 @@ def choose(interface: str | None, channel: str | None) -> Transport:
     return Transport("remote", "", "no vcan0 here (the kernel has no CAN): python-can-remote hub on 127.0.0.1")
 
 
+def terminate(proc: subprocess.Popen[bytes], grace_s: float = 5.0) -> int:
+    """SIGTERM, then SIGKILL after ``grace_s``; the exit status."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return int(proc.returncode)
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((HUB_HOST, 0))
@@ -89,13 +101,8 @@ class Hub:
         raise BenchError(f"the python-can-remote hub did not listen on {self.channel} within {timeout_s:g} s")
 
     def stop(self) -> None:
-        if self.proc and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        if self.proc is not None:
+            terminate(self.proc)
 
     def __enter__(self) -> "Hub":
         return self.start()
