@@ -38,6 +38,7 @@ from .diagnostics import FaultMemory, Plausibility
 from .observer import internals
 
 STATUS_EVERY = 10  # EcuStatus and EcuDiag every 10 periods (10 ms at 1 ms)
+_BUS_MODE = {m: dbc.EcuMode(int(m)) for m in EcuMode}  # the core's modes as the DBC's (no enum call per frame)
 
 RECORD_COLUMNS = (
     "seq", "t_s", "omega_w_meas_radps", "v_ref_mps", "brake_demand_nm", "brake_torque_cmd_nm", "slip_target",
@@ -176,8 +177,7 @@ class EcuNode:
         if inp.v_ref_mps is None and cfg.feedback == "state":
             inp = inp._replace(fallback=True)  # no reference speed for this period: cannot control
         self.state, out = self.core.step(self.state, inp)
-        self._send(dbc.BrakeCmd(self.tx_counter, dbc.EcuMode(int(out.mode)), ws.seq, out.brake_torque_nm,
-                                dbc.FaultFlag(self.fault_flags)))  # fmt: skip
+        self._send(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq, out.brake_torque_nm, self.fault_flags))
         self.tx_counter = (self.tx_counter + 1) & 0xF
         self.last_seq, self.last_demand, self.last_out = ws.seq, ws.brake_demand, out
         if self._seq_abs % STATUS_EVERY == 0:
