@@ -22,7 +22,10 @@ Discrete at the ECU period T with zero-order hold. Three choices the paper leave
   at low speed, so k is limited to ``max_gain_kT_over_phi * phi / T`` (default 1: poles
   at 0.5, margin for the model error); the step reports when the limit is active.
 * Anti-windup: z is frozen while the torque is saturated and s pushes further into
-  saturation (conditional integration).
+  saturation (conditional integration). Outside the layer z is frozen too, except when it
+  holds the torque at a limit against s (the brake released while the slip is far above
+  its target, after the operating point moved): then it unwinds at the layer edge's rate,
+  so a stale integral cannot keep the brake off.
 """
 
 from __future__ import annotations
@@ -166,8 +169,14 @@ class SlidingController:
         brake = -u
         saturated = brake < 0.0 or brake > lim
         z = st.z
-        if inside and not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
+        into_sat = (brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)
+        out_of_sat = (brake < 0.0 and s > 0.0) or (brake > lim and s < 0.0)
+        # Integrate inside the layer unless that winds further into saturation; outside it
+        # only to unwind a stale z that holds the torque at a limit against s (the brake
+        # released while the slip is far above target), at the layer's edge rate.
+        if (inside and not into_sat) or (not inside and out_of_sat):
             kp = k / p.phi
-            z += kp * kp * self._in_gain * s  # dz/dt = (k b / phi) s = (k/phi)^2 / (4 zeta^2) s, (24)
+            e = s if inside else (p.phi if s > 0.0 else -p.phi)
+            z += kp * kp * self._in_gain * e  # dz/dt = (k b / phi) s = (k/phi)^2 / (4 zeta^2) s, (24)
         brake = 0.0 if brake < 0.0 else (lim if brake > lim else brake)
         return ControllerState(z), ControllerOutput(brake, s, lam, k, k_limited, saturated)

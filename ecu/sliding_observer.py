@@ -36,9 +36,10 @@ At the peak (dmu/dlambda = 0, held by the (B7) torque) x1 is not even locally ob
 What this module does (``adapt=True``, default)
 -----------------------------------------------
 Keep the matched injection (robust integration) and add the information the curve does
-carry: every ``window`` periods the window-mean x2 injection, r = mean(v) / b2N, is the
-measured-minus-predicted adhesion. A two-state Kalman update of (x1_hat, mu_p_hat) -- the
-vehicle speed and the road's peak, which scales the nominal curve -- uses it with
+carry: over a window of ``window`` to ``max_window`` periods (see "Sensor noise" below)
+the mean x2 injection, r = mean(v) / b2N, is the measured-minus-predicted adhesion. A
+two-state Kalman update of (x1_hat, mu_p_hat) -- the vehicle speed and the road's peak,
+which scales the nominal curve -- uses it with
 sensitivities H = (mu_p_hat/mu_pN dmu/dlambda dlambda/dx1, mu(lambda)/mu_pN). When slip
 moves (brake application, a change of target) the two columns differ and both are found;
 in steady slip only one combination is, the other is held, and the matched integration
@@ -51,16 +52,60 @@ In the paper's terms this is eq. (36) with k1, h1 matched plus a
 time-varying, covariance-scheduled addition to k1 -- and road identification, which the
 paper's conclusions ask for. The window mean, not each sample, is used because v is
 essentially the derivative of the measurement noise: its window sum telescopes to a
-difference of two samples, and its correlation with the slip used in H (which would
-otherwise bias the estimate) drops roughly as 1 / window^2.
+difference of two x2_hat samples, so the mean's noise falls as 1 / (window length).
 
 ``adapt=False`` gives the paper's constant-gain observer (36), with whatever h1, k1.
+
+Sensor noise: a second-order bias, and why the windows follow the slip
+----------------------------------------------------------------------
+With fixed 3 ms windows, 0.1 rad/s of wheel-speed noise made x1_hat drift up on snow and
+ice (+1.7 m/s in 15 s on ice; then the flat Burckhardt curve let x1_hat run past the
+model's peak, the believed slip went to -0.55, the controller released the brake and the
+car never stopped). Not from the mean residual (about 0), nor from P (bounded), nor from
+the clamps: from the product of two zero-mean fluctuations. The residual's noise is
+c (w_{j-1} - w_j), c = 1 / (n T b2N), w the x2 loop's noise at the window ends: each window
+shares an end with the last. The gain K_j is a function of the state and of the
+linearisation slip, and both carry the noise of that shared end (the last correction used
+r_{j-1}; x2m holds samples correlated with it; the slip controller turns it into torque).
+Summing by parts, sum_j K_j r_j = c sum_j w_j (K_{j+1} - K_j) + ends: every correction adds
+E[w_j dK_{j+1}] != 0. Steady slip amplifies it: only one combination of (x1, mu_p) is
+measured, the other's variance grows with q_x1, and K1 = (P11 H1 + P12 H2) / S is the small
+difference of two large terms -- on ice a slip fluctuation of 4e-4 (the noise of one 3 ms
+mean) swung K1 by +-50 %, corr(K1, r) ~ 0.8, a drift of 0.1-0.9 rad/s per second growing
+with P11, and faster towards standstill. Three changes remove it and leave the
+noise-free behaviour (Fig. 8, the transients) as it was:
+
+* The window stays open while the wheel stays on the slip line of the last correction,
+  |mean(x2_hat) - (1 + lambda_ref) x1_hat| <= ``speed_move``, up to ``max_window``. Those
+  periods are one operating point: they hold nothing new about x1, so merging them loses
+  nothing, while the telescoped noise falls as 1/n and so does the number of noisy gain
+  changes. It closes at ``window`` periods as soon as the wheel leaves the line (brake
+  application, a target step, ABS cycling: where the information is) or the mean residual
+  alone is beyond the gate (a change of road). The test is in wheel speed, not slip: slip
+  noise is sigma / x1, and a slip threshold would be crossed by noise alone at low speed,
+  where the bias is worst (H1 ~ 1/x1).
+* R = r_mu window / n: a long window counts as n / window short ones, so the information
+  per second, and with it the noise-free learning, does not depend on how windows are cut.
+* The x1 random walk scales with the deceleration, q = q_x1 + (decel_error b1N mu_hat)^2
+  x 1 s: the matched integration drifts by the error of b1N/b2N, b3 times the deceleration
+  it integrates, about twenty times (in std) less on ice than on dry asphalt; a constant q
+  let the unobservable variance -- the amplifier above -- grow on ice as fast as on dry.
+
+Each alone is not enough (measured): fixed windows with the scaled q still drift (1.5 m/s
+RMS on snow and ice); merged windows with a constant q and R scaled drift on ice; merged
+windows with R not scaled are fine in the loop but learn less from the tail of a
+transient (the paper's Fig. 8 with 0.05 rad/s noise: 2.2 % instead of 1.7 %). With all
+three, in the loop with 0.1 rad/s noise (four noise seeds): RMS v error at most 0.2 m/s
+on snow and ice, was 7.9 and 11.5 m/s.
 
 Limits (measured, see the tests and the report): x1 is learnt only while slip moves. If
 the brake goes on within a few ms (a fast slip controller with a large T_max), too little
 is seen and a 10 % start leaves a few % until the slip moves again. The curve is inverted
 on its stable branch: past the peak a falling force reads as less slip, so a wheel that
 locks drags x1 down with it. A curve of another shape (Burckhardt) biases x1 like mu_p.
+A long window that straddles a change of road is diluted: the first correction after the
+change may fall short of the gate and give part of the jump to x1 (0.5-0.7 % for Fig. 6's
+patch), the next ones, gated, go to mu_p.
 
 Discretisation
 --------------
@@ -88,8 +133,10 @@ from .observer import Estimate
 
 class SlidingObserverState(NamedTuple):
     """Estimate (x1, x2) [rad/s], road-peak estimate mu_p [-], covariance of (x1, mu_p)
-    (P11 [(rad/s)^2], P12 [rad/s], P22 [-]) and the open correction window: its length n
-    [periods], the sum of the x2 injection v [rad/s^2] and of x2_hat [rad/s] over it."""
+    (P11 [(rad/s)^2], P12 [rad/s], P22 [-]), the open correction window: its length n
+    [periods], the sum of the x2 injection v [rad/s^2] and of x2_hat [rad/s] over it, and
+    lam_ref [-], the slip at the last correction (the window stays open while the wheel
+    stays on that slip line)."""
 
     x1: float
     x2: float
@@ -100,6 +147,7 @@ class SlidingObserverState(NamedTuple):
     n: int
     sum_v: float
     sum_x2: float
+    lam_ref: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,13 +166,27 @@ class SlidingObserverParams:
     phi: boundary-layer width of sat [rad/s]; 0 means sign.
     period_s: the ECU period T [s].
     adapt: the road-adaptive correction of (x1, mu_p) on (True) or the paper's plain (36).
-    window: ECU periods per correction (3 ms: short against the ~50 ms brake application
-    that carries most of the information, long enough to decorrelate the noise).
+    window: ECU periods per correction while the slip moves, the shortest window (3 ms:
+    short against the ~50 ms brake application that carries most of the information).
+    max_window: the longest window [periods], reached in steady slip (30 ms: the telescoped
+    noise of a window mean is a tenth of a 3 ms window's; short against a change of road).
+    speed_move: a window closes early once its mean wheel speed leaves the slip line of the
+    last correction by more than this [rad/s] (0.005 in slip at 80 rad/s; about eight times
+    the noise of the difference of two 3 ms means at 0.1 rad/s sensor noise, so noise alone
+    does not close it, at any speed -- a threshold in slip, whose noise is sigma / x1, would
+    be crossed by noise alone at low speed).
     sigma_x1_rel: initial std of x1_hat relative to the initial speed [-].
     sigma_mu_p: initial std of the road peak [-] (0.7 +- 0.15 spans wet to dry).
-    q_x1: intensity of the x1 random walk [(rad/s)^2/s] (errors in b1N/b2N, b3).
+    q_x1, decel_error: the x1 random walk has the intensity q_x1 + (decel_error b1N mu)^2 x 1 s
+    [(rad/s)^2/s]: the matched integration drifts by decel_error (errors in b1N/b2N, b3)
+    times the deceleration it integrates, b1N mu at the estimate, taken as a random walk
+    over one second; q_x1 the floor (drag, rounding). 4 %: q ~ 2 on dry asphalt (the old
+    constant was 1), about twenty times less in std on ice, where the integration is that
+    much better.
     q_mu_p: intensity of the road-peak random walk [1/s].
-    r_mu: variance of the window-mean adhesion measurement [-] (noise, lag, curve shape).
+    r_mu: variance of the mean adhesion measured over ``window`` periods [-] (noise, lag,
+    curve shape); an n-period window counts as n / window of them, R = r_mu window / n,
+    so the information per second does not depend on how the windows are cut.
     gate: a residual beyond gate * sqrt(S) (S its predicted variance) means the road changed
     -- an icy patch -- since the vehicle speed cannot jump: mu_p's variance is reopened to
     sigma_mu_p^2 before the update, so the jump goes to mu_p, not to x1 (inf: off).
@@ -145,11 +207,14 @@ class SlidingObserverParams:
     window: int = 3
     sigma_x1_rel: float = 0.1
     sigma_mu_p: float = 0.15
-    q_x1: float = 1.0
+    q_x1: float = 1e-3
     q_mu_p: float = 1e-4
     r_mu: float = 0.04**2
     gate: float = 3.0
     max_slip_step: float = 0.02
+    max_window: int = 30
+    speed_move: float = 0.4
+    decel_error: float = 0.04
     mu_p_min: float = 0.05
     mu_p_max: float = 1.5
     min_speed_radps: float = 1.0
@@ -164,6 +229,10 @@ class SlidingObserverParams:
             raise ValueError("the x2 loop needs a gain")
         if self.window < 1 or not self.r_mu > 0.0:
             raise ValueError("need window >= 1 and r_mu > 0")
+        if self.max_window < self.window or not self.speed_move >= 0.0:
+            raise ValueError("need max_window >= window and speed_move >= 0")
+        if not (self.q_x1 >= 0.0 and self.decel_error >= 0.0):
+            raise ValueError("need q_x1, decel_error >= 0")
 
     @property
     def matched_ratio(self) -> float:
@@ -186,6 +255,10 @@ class SlidingObserver:
         self._lim = p.phi * self._den + T * p.k2  # |a| below this: inside the layer
         self._inv_b2N = 1.0 / p.model.b2N
         self._inv_mu_pN = 1.0 / p.model.mu_p
+        # A window's mean residual r = sum_v / (n b2N) beyond the gate, r^2 > gate^2 R(n) with
+        # R(n) = r_mu window / n, reads sum_v^2 > n gate^2 b2N^2 r_mu window.
+        self._sig = (p.gate * p.model.b2N) ** 2 * p.r_mu * p.window
+        self._q1 = (p.decel_error * p.model.b1N) ** 2  # x 1 s, see q_x1
 
     def initial(self, y0: float, x1_0: float) -> SlidingObserverState:
         """x_hat(0) = (x1_0, y0), road peak = the model's, P = diag of the two sigmas."""
@@ -202,7 +275,7 @@ class SlidingObserver:
         p = self.params
         if not (math.isfinite(y) and math.isfinite(u)):
             return state, Estimate(state.x1, state.x2)  # a bad frame: hold
-        x1, x2, mu_p, P11, P12, P22, n, sum_v, sum_x2 = state
+        x1, x2, mu_p, P11, P12, P22, n, sum_v, sum_x2, lam_ref = state
         vmax = p.max_speed_radps
         if y < 0.0:
             y = 0.0
@@ -231,10 +304,21 @@ class SlidingObserver:
             sum_v += p.h2 * e2 + p.k2 * sw  # v, the x2 injection [rad/s^2]
             sum_x2 += x2
             if n >= p.window:
-                x1, mu_p, P11, P12, P22 = self._correct(x1, sum_x2 / n, mu_p, P11, P12, P22, n, sum_v)
-                n, sum_v, sum_x2 = 0, 0.0, 0.0
+                x2m = sum_x2 / n
+                # While the wheel stays on the slip line of the last correction the periods are
+                # one operating point: keep averaging (see the module docstring). Close when it
+                # leaves the line (new information), when the mean residual alone is beyond
+                # the gate (the road changed), or at max_window.
+                if (
+                    n >= p.max_window
+                    or not abs(x2m - (1.0 + lam_ref) * x1) <= p.speed_move
+                    or sum_v * sum_v > n * self._sig
+                ):
+                    x1, mu_p, P11, P12, P22 = self._correct(x1, x2m, mu_p, P11, P12, P22, n, sum_v)
+                    lam_ref = slip(x1, x2m)
+                    n, sum_v, sum_x2 = 0, 0.0, 0.0
         x1 = _clamp(x1, vmax)
-        return SlidingObserverState(x1, x2, mu_p, P11, P12, P22, n, sum_v, sum_x2), Estimate(x1, x2)
+        return SlidingObserverState(x1, x2, mu_p, P11, P12, P22, n, sum_v, sum_x2, lam_ref), Estimate(x1, x2)
 
     def predict(self, state: SlidingObserverState, u: float) -> SlidingObserverState:
         """One period without a measurement (a dropped or rejected frame): the model alone
@@ -248,8 +332,9 @@ class SlidingObserver:
         T = self._T
         x1 = _clamp(x1 + T * (m.b1N * mu - m.f1(x1)), p.max_speed_radps)
         x2 = _clamp(x2 + T * (-m.b2N * mu + m.b3 * u), p.max_speed_radps)
+        q1 = p.q_x1 + self._q1 * mu * mu
         return state._replace(
-            x1=x1, x2=x2, P11=state.P11 + p.q_x1 * T, P22=state.P22 + p.q_mu_p * T, n=0, sum_v=0.0, sum_x2=0.0
+            x1=x1, x2=x2, P11=state.P11 + q1 * T, P22=state.P22 + p.q_mu_p * T, n=0, sum_v=0.0, sum_x2=0.0
         )
 
     def _correct(
@@ -259,18 +344,19 @@ class SlidingObserver:
         p = self.params
         m = p.model
         dt = n * self._T
-        P11 += p.q_x1 * dt
+        lam = slip(x1, x2m)
+        H2 = m.mu(lam) * self._inv_mu_pN  # d(mu_hat)/d(mu_p)  [-]
+        P11 += (p.q_x1 + self._q1 * (H2 * mu_p) ** 2) * dt  # q_x1 + (decel_error b1N mu_hat)^2
         P22 += p.q_mu_p * dt
         if x1 < p.min_speed_radps:
             return x1, mu_p, P11, P12, P22
-        lam = slip(x1, x2m)
         dl1, _ = slip_partials(x1, x2m)
         H1 = mu_p * self._inv_mu_pN * m.dmu(lam) * dl1  # d(mu_hat)/d(x1)  [s/rad]
         r = sum_v * self._inv_b2N / n  # measured minus predicted adhesion
-        H2 = m.mu(lam) * self._inv_mu_pN  # d(mu_hat)/d(mu_p)  [-]
         PH1 = P11 * H1 + P12 * H2
         PH2 = P12 * H1 + P22 * H2
-        S = H1 * PH1 + H2 * PH2 + p.r_mu
+        R = p.r_mu * p.window / n  # n / window windows' worth of information
+        S = H1 * PH1 + H2 * PH2 + R
         s2 = p.sigma_mu_p * p.sigma_mu_p
         if r * r > p.gate * p.gate * S and P22 < 0.25 * s2:
             # The adhesion jumped by more than the filter thinks x1 and mu_p can explain: the
@@ -280,7 +366,7 @@ class SlidingObserver:
             P12 = 0.0
             PH1 = P11 * H1
             PH2 = P22 * H2
-            S = H1 * PH1 + H2 * PH2 + p.r_mu
+            S = H1 * PH1 + H2 * PH2 + R
         K1, K2 = PH1 / S, PH2 / S
         # Trust region: one linearised step may move the slip estimate by at most
         # max_slip_step (far from the truth the curve's tangent overshoots); a cut step

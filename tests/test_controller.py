@@ -136,3 +136,16 @@ def test_surface_stops_come_close_to_the_physical_limit(name):
     limit_with_drag = np.log1p(cm * v0**2 / (mu * veh.g)) / (2 * cm)  # best stop: peak adhesion and drag
     ratio = c["distance_m"][-1] / limit_with_drag
     assert 0.99 < ratio < 1.1  # a fixed target, off the surface's own peak slip, costs a few %
+
+
+@pytest.mark.parametrize("name", ["snow", "ice"])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_stale_integral_never_keeps_the_brake_off(name, seed):
+    """With sensor noise on low adhesion the wheel can spin up out of the layer while z holds
+    the torque at 0; z must unwind (it did not: the car rolled on at 1-2 m/s with the brake off)."""
+    from scenarios.reader import load
+    from tools.offline import bus_quantiser, simulate
+
+    doc = load(name).with_values("observer", feedback="state").with_values("sensor", noise_std="0.1 rad/s")
+    run = simulate(doc, quantiser=bus_quantiser(), seed=seed)
+    assert run.stopped

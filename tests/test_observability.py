@@ -87,7 +87,12 @@ def test_analytic_jacobian_matches_central_differences(lambda_p: float, x1: floa
     x2 = wheel_speed_at(x1, lam)
     Ja = np.array(observability_jacobian(m, x1, x2, u))
     Jn = np.array(observability_jacobian_numeric(m, x1, x2, u))
-    scale = np.abs(Ja).max(axis=1, keepdims=True) + 1e-9  # per row: rows have different units
+    # Per row (rows have different units): relative to the row, but never below a floor of
+    # the row's natural size rate^k, so an analytic zero (the (2,1) term at the peak) is
+    # compared with the differences' truncation error, not with zero.
+    r = rate_scale(m, x1, x2)
+    natural = np.array([[1.0], [r], [r * r]]) * 1e-3
+    scale = np.maximum(np.abs(Ja).max(axis=1, keepdims=True), natural)
     assert np.all(np.abs(Ja - Jn) <= 1e-5 * scale + 1e-7)
 
 

@@ -167,8 +167,9 @@ def test_fig8_survives_noise_quantisation_and_tone_wheel(sensor: Sensor, bound: 
 
 def test_icy_patch_goes_to_the_road_peak_not_to_the_speed() -> None:
     """Fig. 6's patch (road 0.8 -> 0.5 for 0.5 s) at constant slip: the gate reopens mu_p.
-    Coming back, about a tenth of the jump goes to x1 (0.5-1 %) and stays: at constant slip
-    the split between road and speed is not observable."""
+    At each edge a little of the jump goes to x1 (0.1-0.7 %: the first window across the
+    edge mixes both roads and may fall short of the gate) and stays: at constant slip the
+    split between road and speed is not observable."""
     road = lambda t: 0.5 if 1.5 <= t < 2.0 else 0.8  # noqa: E731
     for lambda_p in LAMBDA_PS:
         kw = dict(lambda_p=lambda_p, road_mu_p=road, slip_schedule=fig8_schedule, duration_s=2.5)
@@ -179,6 +180,52 @@ def test_icy_patch_goes_to_the_road_peak_not_to_the_speed() -> None:
         # without the gate the drop is blamed on the speed
         r = run(smo(lambda_p, gate=math.inf), **kw)
         assert np.abs(r.rel_speed_error()[r.t >= 1.6]).max() > 0.03
+
+
+@pytest.mark.parametrize("lambda_p", (0.17, 0.25))
+@pytest.mark.parametrize("seed", (1, 2))
+def test_steady_slip_with_sensor_noise_does_not_drift(lambda_p: float, seed: int) -> None:
+    """8 s at slip -0.12 on a 0.2 road (snow's peak) with 0.1 rad/s noise: in steady slip x1
+    is held by the matched integration, and the corrections must not walk it. With fixed
+    3 ms windows and a constant q_x1 the gain's noise, correlated with the residual's, moved
+    x1_hat by 2.1-2.3 rad/s after the first second; now < 0.09 (bound: 0.3 rad/s, 0.1 m/s)."""
+    r = run(
+        smo(lambda_p),
+        lambda_p=lambda_p,
+        road_mu_p=0.2,
+        slip_schedule=lambda t: -0.12,
+        duration_s=8.0,
+        sensor=Sensor(sigma=0.1, seed=seed),
+    )
+    err = r.x1_hat - r.x1
+    late = r.t >= 1.0
+    assert np.abs(err[late] - err[late][0]).max() < 0.3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surface,limit_m", [("snow", 160.6), ("ice", 548.8)])
+def test_in_the_loop_with_sensor_noise_tracks_and_stops(surface: str, limit_m: float) -> None:
+    """The report's robustness case: the ECU runs on this observer (model peak 0.7) on
+    Burckhardt's snow and ice with 0.1 rad/s wheel-speed noise. Before the windows followed
+    the slip: RMS v error 7.9 and 11.5 m/s, the brake released, no stop. Now at most 0.18
+    m/s over four noise seeds (0.16 and 0.13 without noise: the bias of the curve's shape);
+    the bound, 0.35 m/s, is twice the worst of those and a twentieth of the failure. The
+    stop must come within 5 % of the physical limit with drag (the report's; found +1.5 %
+    and +0.1 %). Seed 0, the report's: with other seeds the stop can still fail below about
+    1.5 m/s, with the estimate right, when the controller's integral (frozen outside its
+    boundary layer at |z| > k) holds the brake off -- state feedback does the same."""
+    from scenarios.reader import load
+    from tools.offline import bus_quantiser, simulate
+
+    doc = load(surface).with_values("observer", feedback="sliding", mu_p_model=0.7)
+    doc = doc.with_values("sensor", noise_std="0.1 rad/s")
+    r = simulate(doc, quantiser=bus_quantiser())
+    c = r.columns
+    active = (c["mode"] == 1) & (c["v_mps"] > 1.0)
+    rms = float(np.sqrt(np.mean((c["v_est_mps"][active] - c["v_mps"][active]) ** 2)))
+    assert rms < 0.35
+    assert r.stopped
+    assert c["distance_m"][-1] < 1.05 * limit_m
 
 
 def test_runs_to_a_stop_without_nan() -> None:
