@@ -6,6 +6,21 @@ STAMP := $(VENV)/.installed-stamp
 OUT ?= out/demo
 SCENARIO ?= paper-fig6
 
+# The vcan tests (tests/test_vcan.py) need vcan0: here, made here, or in the QEMU guest.
+VCAN_TIMEOUT ?= 900
+PYTEST_ARGS ?=
+ABS_BENCH := $(VENV)/bin/abs-bench
+# Only the files that hold vcan tests: collecting all of tests/ costs minutes in the guest.
+VCAN_TESTS := $(shell grep -l 'pytest.mark.vcan' tests/test_*.py)
+# Where they can run: host (vcan0 is up), create (`abs-bench vcan up` can make it), guest
+# (QEMU is installed), or "none: why".
+VCAN_WHERE = $(PY) -c 'from tools import vcan_vm as v; up, why = v.vcan0_status(); \
+	made = v.vcan0_creatable()[0]; vm, what = v.available(); \
+	print("host" if up else "create" if made else "guest" if vm else f"none: {why}; no QEMU guest: {what}")'
+# pytest's status 5 means no test was collected: not a failure, unless vcan tests are required.
+PYTEST_RC = rc=$$?; if [ $$rc -eq 5 ]; then echo "$@: pytest collected no tests"; \
+	[ "$$ABS_BENCH_REQUIRE_VCAN" = 1 ] && [ "$@" = test-vcan ] || rc=0; fi; exit $$rc
+
 .PHONY: demo test test-fast test-vcan venv clean
 
 venv: $(STAMP)
@@ -19,8 +34,23 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/abs-bench run --scenario $(SCENARIO) --out $(OUT)
 
+# Everything: the host suite, then the vcan tests wherever they can run.
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -m "not vcan" $(PYTEST_ARGS); $(PYTEST_RC)
+	@$(MAKE) --no-print-directory test-vcan
+
+test-vcan: $(STAMP)
+	@where=$$($(VCAN_WHERE)) || exit 1; \
+	case "$$where" in \
+	host) echo "test-vcan: vcan0 is up here"; \
+		$(PY) -m pytest -m vcan $(VCAN_TESTS) $(PYTEST_ARGS); $(PYTEST_RC) ;; \
+	create) $(ABS_BENCH) vcan up && $(PY) -m pytest -m vcan $(VCAN_TESTS) $(PYTEST_ARGS); $(PYTEST_RC) ;; \
+	guest) echo "test-vcan: no vcan0 here; running the vcan tests in a QEMU guest"; \
+		$(ABS_BENCH) vcan vm --timeout $(VCAN_TIMEOUT) --cwd $(CURDIR) -- \
+			$(abspath $(PY)) -m pytest -m vcan -p no:cacheprovider $(VCAN_TESTS) $(PYTEST_ARGS); $(PYTEST_RC) ;; \
+	*) echo "test-vcan: skipped: $${where#none: }"; \
+		[ "$$ABS_BENCH_REQUIRE_VCAN" != 1 ] || { echo "test-vcan: ABS_BENCH_REQUIRE_VCAN=1: failing"; exit 1; } ;; \
+	esac
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -m "not slow and not vcan"

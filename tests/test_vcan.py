@@ -23,6 +23,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
@@ -89,6 +90,7 @@ def parse_candump(text: str) -> list[LogFrame]:
     """Every line of candump -L output as a frame; any other line fails the test."""
     frames = []
     for n, line in enumerate(text.splitlines(), 1):
+        assert not line.startswith("DROPCOUNT"), f"candump's socket overflowed, it was too slow: {line}"
         m = _CANDUMP_RE.fullmatch(line.strip())
         assert m is not None and m["iface"] == CHANNEL, f"candump line {n} unreadable: {line!r}"
         frames.append(_frame(m, float(m["ts"])))
@@ -134,11 +136,13 @@ def command(name: str, module: str) -> list[str]:
 
 
 class Candump:
-    """``candump -L vcan0`` into a file, beside the run.
+    """``candump -L vcan0`` beside the run, its lines copied into a file.
 
-    candump is line-buffered (``stdbuf -oL``) and the test sends marker frames with cansend:
-    once the first marker is in the file candump listens, and once the last one is in, it
-    has written every frame before it. Marker frames are left out of ``frames()``.
+    candump writes line by line (``stdbuf -oL``) into a pipe that a thread here drains: it
+    never waits on a slow file system (the guest's /tmp is 9p), which would fill its socket
+    buffer and drop frames (``-d`` reports drops; such a line fails the parse). Marker frames
+    sent with cansend tell when candump listens (the first is in) and when it has every
+    earlier frame (the last is in); ``frames()`` leaves them out.
     """
 
     MARK_ID = 0x7FF  # not in the DBC; only ever on the bus while no node runs
@@ -147,12 +151,15 @@ class Candump:
         self.path = path
         self._prefix = b"\xab\xbe" + os.urandom(4)
         self._marks = 0
-        self.proc: subprocess.Popen[bytes] | None = None
+        self._lines: list[str] = []
+        self._new = threading.Condition()
+        self.proc: subprocess.Popen[str] | None = None
 
     def __enter__(self) -> Candump:
-        with open(self.path, "wb") as out:
-            self.proc = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", CHANNEL], stdout=out,
-                                         stderr=subprocess.PIPE)  # fmt: skip
+        self.proc = subprocess.Popen(["stdbuf", "-oL", "candump", "-d", "-L", CHANNEL], stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        self._thread = threading.Thread(target=self._drain, daemon=True)
+        self._thread.start()
         self.mark()
         return self
 
@@ -168,33 +175,51 @@ class Candump:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+            self._thread.join(30)
+
+    def _drain(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        with open(self.path, "w") as out:
+            for line in self.proc.stdout:
+                out.write(line)
+                with self._new:
+                    self._lines.append(line.rstrip("\n"))
+                    self._new.notify_all()
+
+    def lines(self) -> list[str]:
+        """What candump has written so far."""
+        with self._new:
+            return list(self._lines)
 
     def mark(self, timeout_s: float = 60.0) -> None:
-        """Send a marker frame until candump has written it."""
+        """Send a marker frame (again each second) until candump has written it."""
         self._marks += 1
         marker = frame(self.MARK_ID, self._prefix + self._marks.to_bytes(2, "little")).cansend_arg()
         deadline = time.monotonic() + timeout_s
+        seen = 0
         while time.monotonic() < deadline:
-            assert self.proc is not None and self.proc.poll() is None, "candump exited"
-            cansend_time = time.monotonic()
-            subprocess.run(["cansend", CHANNEL, marker], check=True, capture_output=True, timeout=60)
-            while time.monotonic() < cansend_time + 1.0:
-                if marker.split("#")[1] in self.path.read_text():
-                    return
-                time.sleep(0.02)
+            assert self.proc is not None and self.proc.poll() is None, f"candump exited: {self.lines()[-3:]}"
+            cansend(frame(self.MARK_ID, bytes.fromhex(marker.split("#")[1])))
+            until = time.monotonic() + 1.0
+            with self._new:
+                while time.monotonic() < until:
+                    if any(ln.endswith(marker) for ln in self._lines[seen:]):
+                        return
+                    seen = len(self._lines)
+                    self._new.wait(until - time.monotonic())
         raise AssertionError(f"candump did not record the marker {marker} within {timeout_s:g} s")
-
-    def frames(self) -> list[LogFrame]:
-        """Every frame candump recorded but the markers."""
-        return [f for f in parse_candump(self.path.read_text()) if not self._is_marker(f)]
 
     def _is_marker(self, f: LogFrame) -> bool:
         return f.arbitration_id == self.MARK_ID and f.data.startswith(self._prefix)
 
+    def frames(self) -> list[LogFrame]:
+        """Every frame candump recorded but the markers."""
+        return [f for f in parse_candump("\n".join(self.lines())) if not self._is_marker(f)]
+
     def text_without_markers(self) -> str:
-        """The capture file's lines but the markers: a candump -L log of the run alone."""
-        lines = self.path.read_text().splitlines(keepends=True)
-        return "".join(ln for ln, f in zip(lines, parse_candump("".join(lines))) if not self._is_marker(f))
+        """candump's lines but the markers: a candump -L log of the run alone."""
+        lines = self.lines()
+        return "".join(ln + "\n" for ln, f in zip(lines, parse_candump("\n".join(lines))) if not self._is_marker(f))
 
 
 @dataclass
@@ -316,18 +341,23 @@ class NoisyRun:
     ecu_text: str
     plant_text: str
     frames: list[LogFrame]  # candump's capture, markers left out
-    noise: list[LogFrame]  # every frame cangen and the forging cansends put on the bus
+    forged: list[LogFrame]  # what the cansends of corrupted frames put on the bus
+    random: list[LogFrame]  # what cangen put on the bus
     nodes: list[LogFrame]  # the capture less the noise and the bench's START and STOP: the nodes' frames
     cangen_status: int
+
+    @property
+    def noise(self) -> list[LogFrame]:
+        return [*self.forged, *self.random]
 
     def record(self, node: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         return dbc.read_record(self.dir / f"{node}.f64")
 
 
-def forged_for_ecu() -> list[LogFrame]:
+def forged_for_ecu(first_seq: int) -> list[LogFrame]:
     """WheelSpeed frames the ECU must reject: seqs the plant never sends, with a bad CRC; random
     payloads with a bad CRC; a good one cut to 7 bytes."""
-    good = [encoded(dbc.WheelSpeed(i & 0xF, dbc.SensorStatus.OK, FAKE_SEQ + i, 40.0, 500.0)) for i in range(8)]
+    good = [encoded(dbc.WheelSpeed(i & 0xF, dbc.SensorStatus.OK, first_seq + i, 40.0, 500.0)) for i in range(8)]
     rnd = [bad_crc(frame(0x0B0, good_crc(0x0B0, os.urandom(8)))) for _ in range(8)]
     return [*map(bad_crc, good), *rnd, good[0]._replace(data=good[0].data[:7])]
 
@@ -353,7 +383,7 @@ def noisy(scenario: Path, tmp_path_factory: pytest.TempPathFactory) -> NoisyRun:
     d = tmp_path_factory.mktemp("noisy")
     bus = ["--scenario", str(scenario), "--interface", "socketcan", "--channel", CHANNEL]
     start, stop = bench_control(dbc.BenchCommand.START, 1), bench_control(dbc.BenchCommand.STOP, 2)
-    ecu_forged, plant_forged = forged_for_ecu(), forged_for_plant()
+    before, during = forged_for_ecu(FAKE_SEQ), [*forged_for_plant(), *forged_for_ecu(FAKE_SEQ + 100)]
     with Candump(d / "candump.log") as dump:
         ecu = Node.start("abs-ecu", [*command("abs-ecu", "ecu.node"), *bus, "--record", str(d / "ecu.f64")], d / "ecu.txt")
         plant = Node.start("abs-plant", [*command("abs-plant", "plant_emulator.node"), *bus, "--mode", "lockstep",
@@ -363,30 +393,29 @@ def noisy(scenario: Path, tmp_path_factory: pytest.TempPathFactory) -> NoisyRun:
         with cleanup(procs):
             ecu.wait_ready()
             plant.wait_ready()
-            cansend(*ecu_forged)  # before START: the ECU's first EcuDiag counts them on any machine
+            cansend(*before)  # before START: the ECU's first EcuDiag counts them on any machine
             cansend(start)
-            _wait_for_wheel_speed(dump.path, plant)  # the plant is in its loop now: noise it counts
+            _wait_for_wheel_speed(dump, plant)  # the plant is in its loop now: noise it counts
             with open(d / "cangen.txt", "wb") as out:
                 cangen = subprocess.Popen(["stdbuf", "-oL", "cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r",
                                            "-n", str(CANGEN_FRAMES), "-v"], stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
             procs.append(cangen)
-            cansend(*plant_forged, *map(bad_crc, ecu_forged[:4]))
+            cansend(*during)
             cangen_status = cangen.wait(RUN_S)
             plant_status = plant.wait()
             cansend(stop)  # after all the noise: the ECU has counted every frame
             ecu_status = ecu.wait()
     cangen_frames = parse_cangen((d / "cangen.txt").read_text()) if cangen_status == 0 else []
-    noise = [*ecu_forged, *plant_forged, *map(bad_crc, ecu_forged[:4]), *cangen_frames]
     frames = dump.frames()
-    return NoisyRun(d, ecu_status, plant_status, ecu.text(), plant.text(), frames, noise,
-                    without(frames, [*noise, start, stop]), cangen_status)  # fmt: skip
+    forged = [*before, *during]
+    return NoisyRun(d, ecu_status, plant_status, ecu.text(), plant.text(), frames, forged, cangen_frames,
+                    without(frames, [*forged, *cangen_frames, start, stop]), cangen_status)  # fmt: skip
 
 
-def _wait_for_wheel_speed(path: Path, plant: Node) -> None:
-    """Until candump has seen a good WheelSpeed (a file being written: lines may be partial)."""
+def _wait_for_wheel_speed(dump: Candump, plant: Node) -> None:
+    """Until candump has seen a good WheelSpeed: the plant is in its loop."""
     deadline = time.monotonic() + RUN_S
-    while not any(isinstance(CODEC.decode(0x0B0, bytes.fromhex(m["data"])), dbc.WheelSpeed)
-                  for m in _CANDUMP_RE.finditer(path.read_text()) if m["id"] == "0B0" and len(m["data"]) == 16):  # fmt: skip
+    while not any(isinstance(d, dbc.WheelSpeed) for d in decode_all(parse_candump("\n".join(dump.lines())))):
         assert plant.proc.poll() is None or "periods" in plant.text(), f"abs-plant exited: {plant.text()}"
         assert time.monotonic() < deadline, "no WheelSpeed on the bus after START"
         time.sleep(0.05)
@@ -433,7 +462,10 @@ def test_candump_capture_reads_and_decodes_with_the_dbc(bench: BenchRun) -> None
 
 
 def test_every_wheel_speed_is_answered_by_one_brake_cmd_in_order(bench: BenchRun) -> None:
-    decoded = [d for d in decode_all(bench.frames) if isinstance(d, (dbc.WheelSpeed, dbc.BrakeCmd))]
+    # Bus order is the time stamps' (taken once per frame, as it enters the stack), not the
+    # order candump read them in: two frames of two senders may reach its socket swapped.
+    on_bus = sorted(bench.frames, key=lambda f: f.timestamp)  # stable: one sender's frames keep their order
+    decoded = [d for d in decode_all(on_bus) if isinstance(d, (dbc.WheelSpeed, dbc.BrakeCmd))]
     ws = [d.seq for d in decoded if isinstance(d, dbc.WheelSpeed)]
     assert ws == list(range(PERIODS))
     # lockstep: WheelSpeed k, its BrakeCmd k, then WheelSpeed k + 1
@@ -466,7 +498,8 @@ def test_canplayer_replay_decodes_equal_to_the_original(bench: BenchRun, tmp_pat
     original = tmp_path / "run.log"
     original.write_text(bench.run_log)
     with Candump(tmp_path / "replay.log") as dump:
-        subprocess.run(["canplayer", "-t", "-I", str(original), f"{CHANNEL}={CHANNEL}"], check=True,
+        # At the original pace (not -t): candump has kept up with it once already.
+        subprocess.run(["canplayer", "-I", str(original), f"{CHANNEL}={CHANNEL}"], check=True,
                        capture_output=True, timeout=RUN_S)  # fmt: skip
     replay = dump.frames()
     assert [f.key for f in replay] == [f.key for f in bench.frames]
@@ -515,7 +548,8 @@ def expected_rejections(noise: Iterable[LogFrame], reads: Sequence[type]) -> Cou
 def clean_noise(noisy: NoisyRun) -> NoisyRun:
     """The noisy run, for checks that hold only if no noise frame could pass as good."""
     assert noisy.cangen_status == 0, (noisy.dir / "cangen.txt").read_text()[-500:]
-    bad = hazards(noisy.noise)
+    assert not hazards(noisy.forged)  # the test's own frames are all bad
+    bad = hazards(noisy.random)
     if bad:  # about 1 run in 500: E2E (8-bit CRC) and an unprotected BenchControl cannot do better
         pytest.xfail(f"cangen sent {len(bad)} frame(s) that look good, e.g. {bad[0].cansend_arg()}")
     return noisy
@@ -549,7 +583,7 @@ def test_noise_gets_no_answer(clean_noise: NoisyRun) -> None:
 def test_ecu_counts_every_rejected_frame(clean_noise: NoisyRun) -> None:
     _, meta = clean_noise.record("ecu")
     expected = expected_rejections(clean_noise.noise, (dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl))
-    assert expected["BAD_CRC"] >= 20 and expected["WRONG_DLC"] >= 1 and expected["UNKNOWN_ID"] > 500
+    assert expected["BAD_CRC"] >= 32 and expected["WRONG_DLC"] >= 2 and expected["UNKNOWN_ID"] > 500
     assert meta["rejections"] == dict(expected) and meta["handled"] == PERIODS
     # ... and says so on the bus: EcuDiag counts, wrapping at 256, never fall
     diags = of_type(clean_noise.nodes, dbc.EcuDiag)

@@ -17,18 +17,26 @@ section is timed with ``perf_counter_ns`` around the call that does it:
 
 ``encode``, ``message`` and ``send`` come from a subclass whose ``_send`` is
 ``EcuNode._send`` split into its three calls. Figures are per period (two frames received,
-one BrakeCmd sent, plus EcuStatus and EcuDiag every 10th period). The same frames through
-an uninstrumented ``EcuNode`` give the plain ``handle`` time beside it, so the timers'
-own cost shows.
+one BrakeCmd sent, plus EcuStatus and EcuDiag every 10th period), over the warm periods:
+those the node takes back to back. The first period of each chunk follows ``wait_s`` of
+idling, as every period of a real 1 ms loop follows the node's wait in ``recv``; its
+``handle`` time is reported apart (on a shared virtual machine it is several times the
+warm one: caches and the vCPU go cold while idle). The same frames through an
+uninstrumented ``EcuNode`` give the plain ``handle`` time beside it, so the timers' own cost
+shows; a third pass under ``cProfile`` names the functions the time goes to (their shares
+are cProfile's, whose per-call overhead inflates small functions).
 """
 
 from __future__ import annotations
 
+import cProfile
 import itertools
+import pstats
 import select
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any, Callable
 
 import can
@@ -91,20 +99,37 @@ class _ProfiledEcuNode(EcuNode):
         acc["frames_sent"] += 1
 
 
+class _UnderCProfile:
+    """A node whose ``handle`` calls (and nothing else) run under ``cProfile``."""
+
+    def __init__(self, node: EcuNode, prof: cProfile.Profile) -> None:
+        self.bus = node.bus
+        self._handle = node.handle
+        self._prof = prof
+
+    def handle(self, msg: can.Message) -> None:
+        self._prof.runcall(self._handle, msg)
+
+
 @dataclass(frozen=True)
 class FrameProfile:
-    """Mean time per period in each section [us], and the handle totals per period."""
+    """Time per period in each section [us]: mean and median over the warm periods (frames
+    taken back to back), and the handle time of the periods that follow a wait."""
 
     transport: str
     periods: int
-    sections_us: dict[str, float]
-    total_us: float  # sum of the sections
-    handle_p50_us: float  # instrumented handle, both frames of a period
+    sections_mean_us: dict[str, float]
+    sections_p50_us: dict[str, float]
+    total_mean_us: float  # sum of the section means
+    handle_p50_us: float  # instrumented handle, both frames of a period, warm periods
     handle_p99_us: float
-    plain_handle_mean_us: float  # the same frames through an uninstrumented EcuNode
-    plain_handle_p50_us: float
+    after_wait_handle_p50_us: float  # the first period of each chunk, after settle_s idle
+    plain_handle_p50_us: float  # the same frames through an uninstrumented EcuNode, warm
     plain_handle_p99_us: float
+    plain_after_wait_handle_p50_us: float
     frames_sent_per_period: float
+    wait_s: float
+    hot_functions: list[dict[str, Any]]  # cProfile of the plain node: the top functions by own time
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -118,9 +143,10 @@ def _buses(bus_kwargs: dict[str, str] | None) -> tuple[can.BusABC, can.BusABC]:
     return can.Bus(**kw), can.Bus(**kw)
 
 
-def _feed(node: EcuNode, feeder: can.BusABC, periods: list[tuple[can.Message, can.Message]],
-          on_period: Callable[[int, int, int], None], settle_s: float) -> None:  # fmt: skip
-    """Feed ``periods`` a chunk at a time; ``on_period(k, recv_ns, handle_ns)`` after each."""
+def _feed(node: EcuNode | _UnderCProfile, feeder: can.BusABC, periods: list[tuple[can.Message, can.Message]],
+          on_period: Callable[[int, int, int], None], wait_s: float) -> None:  # fmt: skip
+    """Feed ``periods`` a chunk at a time, waiting ``wait_s`` for them to arrive; the node
+    takes a chunk's frames back to back; ``on_period(k, recv_ns, handle_ns)`` after each."""
     bus = node.bus
     clock = time.perf_counter_ns
     try:
@@ -132,9 +158,9 @@ def _feed(node: EcuNode, feeder: can.BusABC, periods: list[tuple[can.Message, ca
         for vsr, ws in chunk:
             feeder.send(vsr)
             feeder.send(ws)
-        if isinstance(fileno, int) and fileno >= 0:
+        if fileno >= 0:
             select.select([fileno], [], [], 1.0)
-        time.sleep(settle_s)
+        time.sleep(wait_s)
         for j in range(len(chunk)):
             recv_ns = handle_ns = 0
             for _ in range(2):
@@ -152,15 +178,28 @@ def _feed(node: EcuNode, feeder: can.BusABC, periods: list[tuple[can.Message, ca
             pass
 
 
+def _hot_functions(stats: pstats.Stats, top: int) -> list[dict[str, Any]]:
+    """The ``top`` functions by own time, with their share of all the profiled time."""
+    rows = stats.stats  # type: ignore[attr-defined]
+    total = sum(v[2] for v in rows.values()) or 1.0
+    out = []
+    for (file, line, name), (cc, nc, tt, ct, _) in sorted(rows.items(), key=lambda kv: -kv[1][2])[:top]:
+        short = "/".join(Path(file).parts[-2:]) if file.startswith("/") else file
+        out.append({"function": f"{short}:{line}({name})", "calls": nc, "own_share": tt / total,
+                    "cumulative_share": ct / total})  # fmt: skip
+    return out
+
+
 def profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int = 1000, warmup: int = 50,
-            settle_s: float = 0.005) -> FrameProfile:  # fmt: skip
+            wait_s: float = 0.005, top: int = 12) -> FrameProfile:  # fmt: skip
     """Profile ``EcuNode.handle`` over ``periods`` periods on the given bus (None: virtual)."""
     doc = load(SCENARIO)
     frames = request_messages(offline_inputs(doc), warmup + periods)
     cfg = ecu_config(doc)
-
+    n = len(frames)
+    per = {s: np.zeros(n, dtype=np.int64) for s in (*SECTIONS, "handle", "sent")}
     acc: Counter[str] = Counter()
-    handle_ns = np.zeros(len(frames), dtype=np.int64)
+
     node_bus, feeder = _buses(bus_kwargs)
     try:
         node = _ProfiledEcuNode(cfg, node_bus, exit_on_stop=False)
@@ -169,37 +208,55 @@ def profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int = 10
         node.core = _Timed(node.core, acc, step="step")  # type: ignore[assignment]
 
         def profiled(k: int, recv_ns: int, h_ns: int) -> None:
-            handle_ns[k] = h_ns
-            if k < warmup:
-                if k == warmup - 1:
-                    acc.clear()  # the warm-up's sections are not counted
-                return
-            acc["recv"] += recv_ns
-            acc["handle"] += h_ns
+            per["recv"][k], per["handle"][k] = recv_ns, h_ns
+            timed = 0
+            for s in ("decode", "step", "encode", "message", "send"):
+                per[s][k] = acc[s]
+                timed += acc[s]
+            per["other"][k] = max(0, h_ns - timed)
+            per["sent"][k] = acc["frames_sent"]
+            acc.clear()
 
-        _feed(node, feeder, frames, profiled, settle_s)
+        _feed(node, feeder, frames, profiled, wait_s)
     finally:
         node_bus.shutdown()
         feeder.shutdown()
 
-    plain_ns = np.zeros(len(frames), dtype=np.int64)
+    plain_ns = np.zeros(n, dtype=np.int64)
     node_bus, feeder = _buses(bus_kwargs)
+    prof = cProfile.Profile()
     try:
         plain = EcuNode(cfg, node_bus, exit_on_stop=False)
 
         def record(k: int, recv_ns: int, h_ns: int) -> None:
             plain_ns[k] = h_ns
 
-        _feed(plain, feeder, frames, record, settle_s)
+        _feed(plain, feeder, frames, record, wait_s)
+        _feed(_UnderCProfile(EcuNode(cfg, node_bus, exit_on_stop=False), prof), feeder, frames,
+              lambda *a: None, wait_s)  # fmt: skip
     finally:
         node_bus.shutdown()
         feeder.shutdown()
 
-    n = periods
-    timed = acc["decode"] + acc["step"] + acc["encode"] + acc["message"] + acc["send"]
-    sections = {s: acc[s] / n / 1e3 for s in SECTIONS if s != "other"}
-    sections["other"] = max(0, acc["handle"] - timed) / n / 1e3
-    h = handle_ns[warmup:] / 1e3
-    p = plain_ns[warmup:] / 1e3
-    return FrameProfile(transport, n, sections, sum(sections.values()), percentile(h, 50.0), percentile(h, 99.0),
-                        float(p.mean()), percentile(p, 50.0), percentile(p, 99.0), acc["frames_sent"] / n)  # fmt: skip
+    k = np.arange(n)
+    warm = (k >= warmup) & (k % CHUNK != 0)
+    cold = (k >= warmup) & (k % CHUNK == 0)
+    mean = {s: float(per[s][warm].mean()) / 1e3 for s in SECTIONS}
+    p50 = {s: float(np.median(per[s][warm])) / 1e3 for s in SECTIONS}
+    h, p = per["handle"] / 1e3, plain_ns / 1e3
+    return FrameProfile(
+        transport=transport,
+        periods=periods,
+        sections_mean_us=mean,
+        sections_p50_us=p50,
+        total_mean_us=sum(mean.values()),
+        handle_p50_us=percentile(h[warm], 50.0),
+        handle_p99_us=percentile(h[warm], 99.0),
+        after_wait_handle_p50_us=percentile(h[cold], 50.0),
+        plain_handle_p50_us=percentile(p[warm], 50.0),
+        plain_handle_p99_us=percentile(p[warm], 99.0),
+        plain_after_wait_handle_p50_us=percentile(p[cold], 50.0),
+        frames_sent_per_period=float(per["sent"][k >= warmup].mean()),
+        wait_s=wait_s,
+        hot_functions=_hot_functions(pstats.Stats(prof), top),
+    )

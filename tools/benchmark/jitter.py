@@ -15,7 +15,6 @@ for any node that paces itself so.
 
 from __future__ import annotations
 
-import re
 import shutil
 import subprocess
 import time
@@ -23,14 +22,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from scenarios.reader import resolve
-from tools.bench_run import NodeProcess
-from tools.capture import Capture
 from tools.capture_analysis import read_capture
 from tools.latency import CycleStats, message_cycle_stats
 from tools.transport import Transport
 
-from . import ecu_reaction
+from .nodes import run_pair
+from .scenario_copy import with_end_time
+from .sniffer import open_sniffer
 
 BASE_SCENARIO = "snow"
 NOMINAL_US = 1000.0
@@ -50,17 +48,6 @@ class Jitter:
         return asdict(self)
 
 
-def scenario_for(out: Path, seconds: float) -> Path:
-    """A copy of the base scenario that ends after ``seconds`` (before the car stops)."""
-    text = resolve(BASE_SCENARIO).read_text()
-    text, n = re.subn(r'(?m)^end_time\s*=\s*"[^"]*"', f'end_time = "{seconds:g} s"', text, count=1)
-    if n != 1:
-        raise ValueError(f"{BASE_SCENARIO}: no end_time line to set")
-    path = out / f"jitter-{BASE_SCENARIO}-{seconds:g}s.toml"
-    path.write_text(text)
-    return path
-
-
 def wheel_speed_cycle(capture: Path, sender: str) -> CycleStats:
     cap = read_capture(capture)
     t = cap.t_us[cap.arbitration_id == 0x0B0]
@@ -69,30 +56,11 @@ def wheel_speed_cycle(capture: Path, sender: str) -> CycleStats:
 
 def plant(transport: Transport, python: str, out: Path, seconds: float = 5.0,
           ready_timeout_s: float = 120.0) -> Jitter:  # fmt: skip
-    """abs-plant in real time against abs-ecu for ``seconds``."""
-    out.mkdir(parents=True, exist_ok=True)
-    scenario = str(scenario_for(out, seconds))
-    bus_args = ["--interface", transport.interface, "--channel", transport.channel]
-    ecu = NodeProcess("abs-ecu", ecu_reaction.argv(python, transport.interface, transport.channel, scenario),
-                      out / "jitter-ecu.txt")  # fmt: skip
-    node = NodeProcess("abs-plant", [python, "-m", "plant_emulator.node", "--scenario", scenario, *bus_args,
-                                     "--mode", "realtime"], out / "jitter-plant.txt")  # fmt: skip
-    path = out / "jitter-plant.log"
-    capture = None
-    try:
-        ecu.start()
-        ecu.wait_ready(ready_timeout_s)
-        capture = Capture(path, transport.bus_kwargs())
-        node.start()
-        if node.wait(seconds * 3 + ready_timeout_s) is None:
-            raise TimeoutError("abs-plant did not finish")
-        time.sleep(0.1)
-    finally:
-        if capture is not None:
-            capture.stop()
-        node.stop()
-        ecu.stop()
-    return Jitter("abs-plant", wheel_speed_cycle(path, "abs-plant"), str(path), node.last_line())
+    """abs-plant in real time against abs-ecu for ``seconds`` (``nodes.run_pair``)."""
+    scenario = str(with_end_time(BASE_SCENARIO, seconds, out))
+    run = run_pair(transport, scenario, "realtime", out, "jitter-plant", python=python,
+                   ready_timeout_s=ready_timeout_s, run_timeout_s=seconds * 20 + 60)  # fmt: skip
+    return Jitter("abs-plant", wheel_speed_cycle(run.capture, "abs-plant"), str(run.capture), run.plant_line)
 
 
 def cangen_reason(transport: Transport) -> str | None:
@@ -109,7 +77,7 @@ def cangen(transport: Transport, out: Path, frames: int = CANGEN_FRAMES) -> Jitt
     out.mkdir(parents=True, exist_ok=True)
     path = out / "jitter-cangen.log"
     cmd = ["cangen", transport.channel, "-g", "1", "-I", "0B0", "-L", "8", "-n", str(frames)]
-    with Capture(path, transport.bus_kwargs()):
+    with open_sniffer(path, transport):
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=frames * 0.01 + 60)
         time.sleep(0.1)
     detail = " ".join(cmd) + (f" (status {done.returncode}: {done.stderr.strip()})" if done.returncode else "")

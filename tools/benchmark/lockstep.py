@@ -7,7 +7,9 @@
 * ``remote`` / ``socketcan``: ``abs-bench run --mode lockstep`` with the two nodes as
   processes (``tools.bench_run.run_bench``). Its speed is taken from its capture, first
   WheelSpeed to last BrakeCmd, so the processes' start and the result files are not in it;
-  the whole run's wall time is reported beside it.
+  the whole run's wall time is reported beside it. Where a node takes longer to start than
+  ``run_bench`` waits (inside the TCG guest), the same two node commands run under
+  ``nodes.run_pair`` instead, and the row says so.
 
 The real-time factor is simulated time over wall time (periods x 1 ms / wall).
 """
@@ -26,6 +28,8 @@ from tools.capture_analysis import read_capture
 from tools.inprocess import run_lockstep
 from tools.offline import bus_quantiser, simulate
 from tools.transport import Transport
+
+from .nodes import run_pair
 
 
 @dataclass(frozen=True)
@@ -70,11 +74,23 @@ def processes(doc: Document, transport: Transport, out: Path) -> Lockstep:
     t0 = time.perf_counter()
     result = run_bench(doc, transport, mode="lockstep", out=out)
     total = time.perf_counter() - t0
-    cap = read_capture(out / "capture.log")
+    note = "; ".join(result.notes) if result.failed or result.notes else ""
+    return _from_capture(doc, out / "capture.log", f"abs-plant + abs-ecu processes, {transport.reason}", transport,
+                         total, note)  # fmt: skip
+
+
+def own_processes(doc: Document, transport: Transport, out: Path, why: str) -> Lockstep:
+    """The same two node commands in lockstep under ``nodes.run_pair`` (see the module doc)."""
+    t0 = time.perf_counter()
+    run = run_pair(transport, str(doc.path), "lockstep", out, "lockstep")
+    total = time.perf_counter() - t0
+    what = f"abs-plant + abs-ecu processes, {transport.reason} (tools.benchmark.nodes, not run_bench: {why})"
+    return _from_capture(doc, run.capture, what, transport, total, run.plant_line)
+
+
+def _from_capture(doc: Document, path: Path, what: str, transport: Transport, total_s: float, note: str) -> Lockstep:
+    cap = read_capture(path)
     ws = cap.t_s[cap.arbitration_id == 0x0B0]
     bc = cap.t_s[cap.arbitration_id == 0x0A0]
     wall = float(bc[-1] - ws[0]) if len(ws) and len(bc) else float("nan")
-    period_s = read_run(doc).period_s
-    note = "; ".join(result.notes) if result.failed or result.notes else ""
-    return Lockstep.of(transport.interface, f"abs-plant + abs-ecu processes, {transport.reason}", len(ws), wall,
-                       period_s, total_wall_s=total, note=note)  # fmt: skip
+    return Lockstep.of(transport.interface, what, len(ws), wall, read_run(doc).period_s, total_wall_s=total_s, note=note)

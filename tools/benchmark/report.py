@@ -45,8 +45,8 @@ def headline(doc: dict[str, Any]) -> dict[str, Any]:
         "ecu_reaction_p99_us": ecu,
         "ecu_over_floor_p99": _ratio(ecu, floor),
         "ecu_over_naive_p99": _ratio(ecu, naive),
-        "ecu_step_us": _get(doc, "step_cost", "sliding", "mean_us"),  # the default feedback
-        "ecu_step_us_by_feedback": {k: v["mean_us"] for k, v in (doc.get("step_cost") or {}).items() if v},
+        "ecu_step_us": _get(doc, "step_cost", "sliding", "cpu_mean_us"),  # the default feedback, CPU time
+        "ecu_step_us_by_feedback": {k: v["cpu_mean_us"] for k, v in (doc.get("step_cost") or {}).items() if v},
         "lockstep_realtime_factor": _get(doc, "lockstep", "inprocess", "realtime_factor"),
         "plant_jitter_p99_us": _get(doc, "jitter", "plant", "cycle", "jitter_p99_us"),
         "cangen_jitter_p99_us": _get(doc, "jitter", "cangen", "cycle", "jitter_p99_us"),
@@ -76,8 +76,9 @@ def targets(doc: dict[str, Any], h: dict[str, Any]) -> list[dict[str, Any]]:
                         None if ecu is None or naive is None else ecu < naive))  # fmt: skip
     for fb, cost in (doc.get("step_cost") or {}).items():
         if cost:
-            rows.append(_target(f"one ECU step ({fb})", f"mean <= {STEP_MAX_US:g} us",
-                                f"{cost['mean_us']:.1f} us (p99 {cost['p99_us']:.1f})", cost["mean_us"] <= STEP_MAX_US))  # fmt: skip
+            rows.append(_target(f"one ECU step ({fb})", f"CPU mean <= {STEP_MAX_US:g} us",
+                                f"{cost['cpu_mean_us']:.1f} us (wall mean {cost['mean_us']:.1f}, p99 {cost['p99_us']:.1f})",
+                                cost["cpu_mean_us"] <= STEP_MAX_US))  # fmt: skip
     f = h["lockstep_realtime_factor"]
     rows.append(_target("lockstep in one process", f">= {INPROCESS_FACTOR_MIN:g}x real time", f"{_fmt(f, '.1f')}x",
                         None if f is None else f >= INPROCESS_FACTOR_MIN))  # fmt: skip
@@ -109,7 +110,8 @@ def table(doc: dict[str, Any]) -> str:
         f"machine: {m['cpu_model']}, {m['cores']} cores, {m['python']}, {m['kernel']}, "
         f"{'inside the QEMU guest' if m['inside_guest'] else 'on the host'}; load average "
         f"{m.get('load_average_1_5_15')} at start, {m.get('load_average_at_end')} at the end",
-        f"driver: {doc['driver']}; {doc['frames']} periods per peer after {doc['warmup']} warm-up",
+        f"driver: {doc['driver']}; {doc['frames']} periods per peer in {doc['sizes']['rounds']} round(s) "
+        f"(floor, naive, ECU in turn), each round after {doc['warmup']} warm-up periods; sniffer: {doc['sniffer']}",
         "",
         "| reaction WheelSpeed -> answer [us] | n | p50 | p90 | p99 | p99.9 | max | unanswered |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -136,7 +138,9 @@ def table(doc: dict[str, Any]) -> str:
         lines.append(f"| {label} | {c['frames']} | {_fmt(c['mean_period_us'], '.1f')} | {_fmt(c['jitter_p99_us'])} | "
                      f"{_fmt(c['jitter_max_us'])} | {c['gaps']} |")  # fmt: skip
 
-    lines += ["", "| lockstep (paper-fig5) | periods | steps/s | x real time | loop wall [s] | whole run [s] |",
+    secs = (doc.get("sizes") or {}).get("lockstep_seconds")
+    span = f", first {secs:g} s" if secs else ""
+    lines += ["", f"| lockstep (paper-fig5{span}) | periods | steps/s | x real time | loop wall [s] | whole run [s] |",
               "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
     for key in ("cores", "inprocess", "remote", "socketcan"):
         r = _get(doc, "lockstep", key)
@@ -146,23 +150,31 @@ def table(doc: dict[str, Any]) -> str:
         lines.append(f"| {key}: {r['what']} | {r['periods']} | {_fmt(r['steps_per_s'])} | "
                      f"{_fmt(r['realtime_factor'], '.1f')} | {_fmt(r['wall_s'], '.3f')} | {_fmt(r['total_wall_s'], '.1f')} |")  # fmt: skip
 
-    lines += ["", "| EcuCore.step [us] | scenario | calls | mean | p50 | p99 | max |", "|---|---|---:|---:|---:|---:|---:|"]
+    lines += ["", "| EcuCore.step [us] | scenario | calls | CPU mean | wall mean | p50 | p99 | max |",
+              "|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for fb, c in (doc.get("step_cost") or {}).items():
         if c:
-            lines.append(f"| {fb} | {c['scenario']} | {c['calls']} | {c['mean_us']:.2f} | {c['p50_us']:.2f} | "
-                         f"{c['p99_us']:.2f} | {c['max_us']:.0f} |")  # fmt: skip
+            lines.append(f"| {fb} | {c['scenario']} | {c['calls']} | {c['cpu_mean_us']:.2f} | {c['mean_us']:.2f} | "
+                         f"{c['p50_us']:.2f} | {c['p99_us']:.2f} | {c['max_us']:.0f} |")  # fmt: skip
     if not doc.get("step_cost"):
-        lines.append(f"| - | | | | | | {_why(doc, 'step_cost')} |")
+        lines.append(f"| - | | | | | | | {_why(doc, 'step_cost')} |")
 
     p = doc.get("frame_profile")
     if p:
+        names = list(p["sections_mean_us"])
         lines += ["", f"ECU per period, in process on {p['transport']} ({p['periods']} periods: 2 frames in, "
-                      f"{p['frames_sent_per_period']:.1f} out) [us, mean]:", "",
-                  "| " + " | ".join(p["sections_us"]) + " | sum | handle p50 | handle p99 | plain handle mean / p99 |",
-                  "|" + "---:|" * (len(p["sections_us"]) + 4)]  # fmt: skip
-        lines.append("| " + " | ".join(f"{v:.1f}" for v in p["sections_us"].values()) +
-                     f" | {p['total_us']:.1f} | {p['handle_p50_us']:.1f} | {p['handle_p99_us']:.1f} | "
-                     f"{p['plain_handle_mean_us']:.1f} / {p['plain_handle_p99_us']:.1f} |")  # fmt: skip
+                      f"{p['frames_sent_per_period']:.1f} out) [us]:", "",
+                  "| | " + " | ".join(names) + " | sum |", "|---|" + "---:|" * (len(names) + 1),
+                  "| mean | " + " | ".join(f"{p['sections_mean_us'][s]:.1f}" for s in names) + f" | {p['total_mean_us']:.1f} |",
+                  "| p50 | " + " | ".join(f"{p['sections_p50_us'][s]:.1f}" for s in names) + " | |", "",
+                  f"handle per period (both frames), p50 / p99: instrumented {p['handle_p50_us']:.1f} / "
+                  f"{p['handle_p99_us']:.1f}, plain {p['plain_handle_p50_us']:.1f} / {p['plain_handle_p99_us']:.1f}; "
+                  f"after {p['wait_s'] * 1e3:g} ms idle, p50: instrumented {p['after_wait_handle_p50_us']:.1f}, "
+                  f"plain {p['plain_after_wait_handle_p50_us']:.1f}"]  # fmt: skip
+        if p.get("hot_functions"):
+            lines += ["", "| cProfile: function (plain node) | calls | own share | cumulative share |", "|---|---:|---:|---:|"]
+            lines += [f"| {f['function']} | {f['calls']} | {f['own_share']:.0%} | {f['cumulative_share']:.0%} |"
+                      for f in p["hot_functions"]]  # fmt: skip
 
     lines += ["", "| target | wanted | measured | verdict |", "|---|---|---|---|"]
     for row in doc["targets"]:

@@ -7,15 +7,26 @@ received the answer with seq k (or ``answer_timeout_s``), pauses ``pause_s`` (1 
 sends period k + 1. Closed loop, so frames never queue up behind a slow peer, and every
 peer gets the same traffic whatever its speed.
 
-The reaction time is measured by a separate sniffing connection (``tools.capture.Capture``,
-a candump .log): the receive time of the answer minus that of the WheelSpeed it answers,
-both stamped as candump stamps them (on socketcan the kernel's SO_TIMESTAMPNS through
-python-can's socketcan bus; on the remote hub the hub's own time.time() when the frame
-entered its bus, which every client receives). Answers are paired by the 16-bit seq in
-bytes 2..3, where WheelSpeed_Seq and BrakeCmd_Seq both sit, and which the floor's raw
-echo carries back unchanged: one pairing for the three peers, none of which needs a valid
-CRC. Every answer goes out under BrakeCmd's identifier (0x0A0), the floor's too, so
+The reaction time is measured by a separate sniffing connection (``sniffer``: candump
+itself on socketcan, python-can's ``Capture`` on the hub; a candump .log either way): the
+receive time of the answer minus that of the WheelSpeed it answers, both stamped as
+candump stamps them (on socketcan the kernel's receive timestamp; on the remote hub the
+hub's own time.time() when the frame entered its bus, which every client receives).
+Answers are paired by the 16-bit seq in bytes 2..3, where WheelSpeed_Seq and
+BrakeCmd_Seq both sit, and which the floor's raw echo carries back unchanged: one pairing
+for the three peers, none of which needs a valid CRC. Every answer goes out under BrakeCmd's identifier (0x0A0), the floor's too, so
 all three have the same priority. The first ``warmup`` periods are sent but not counted.
+
+The suite runs the peers in rounds (floor, naive, ECU, floor, naive, ECU, ...), each peer
+process started afresh per round, and pools each peer's rounds (``RoundTrip.merge``): on
+a shared machine the load drifts over a minute, and rounds spread every peer over the
+same stretch of it, so the ratios compare like with like.
+
+Before the first period the driver sends BenchControl START with mode LOCKSTEP, as
+``abs-bench run --mode lockstep`` does: a closed-loop driver is a lockstep one (the next
+period waits for the answer), so the ECU's wall-clock WheelSpeed timeout (10 ms) is off,
+and a slow peer (inside the TCG guest a period takes ~20 ms) is not pushed into FALLBACK.
+Its answer path is the same in either mode. The floor and the echo ignore the frame.
 """
 
 from __future__ import annotations
@@ -30,12 +41,12 @@ import numpy as np
 
 import dbc
 from tools.bench_run import NodeProcess
-from tools.capture import Capture
 from tools.capture_analysis import read_capture
 from tools.latency import ReactionStats
 from tools.transport import Transport
 
 from .inputs import OfflineInputs
+from .sniffer import Sniffer, open_sniffer
 
 REQUEST_ID = 0x0B0  # WheelSpeed
 ANSWER_ID = 0x0A0  # BrakeCmd: the ECU's answer, and the ID the floor and the echo answer under
@@ -118,11 +129,19 @@ class DriveStats:
     wall_s: float
 
 
+def start_message() -> can.Message:
+    """BenchControl START, mode LOCKSTEP (see the module doc)."""
+    frame = dbc.BenchControl(dbc.BenchCommand.START, dbc.BenchMode.LOCKSTEP, 1, 0)
+    return dbc.to_message(*dbc.get_codec().encode(frame))
+
+
 def drive(bus: can.BusABC, periods: list[tuple[can.Message, can.Message]], *, pause_s: float = PAUSE_S,
-          answer_timeout_s: float = 0.5) -> DriveStats:  # fmt: skip
-    """Send each period, wait for its answer, pause; see the module doc."""
+          answer_timeout_s: float = 1.0) -> DriveStats:  # fmt: skip
+    """Send START, then each period, wait for its answer, pause; see the module doc."""
     timeouts = 0
     t0 = time.perf_counter()
+    bus.send(start_message())
+    time.sleep(pause_s)
     for vsr, ws in periods:
         want = seq_of(ws.data)
         bus.send(vsr)
@@ -142,7 +161,8 @@ def drive(bus: can.BusABC, periods: list[tuple[can.Message, can.Message]], *, pa
 
 @dataclass
 class RoundTrip:
-    """One peer's measurement: its reaction-time distribution and the counts behind it."""
+    """One peer's measurement (one round, or several merged): its reaction-time distribution
+    and the counts behind it."""
 
     peer: str
     what: str
@@ -154,31 +174,47 @@ class RoundTrip:
     extra_answers: int
     unknown_answers: int
     driver_timeouts: int
-    wall_s: float
-    capture: str
+    wall_s: float  # driving, all rounds
+    start_s: float  # the peer process's start until it said ready (the slowest round)
+    captures: list[str]
+    rounds: int = 1
     notes: list[str] = field(default_factory=list)
     reaction_us: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready data (the per-period times stay in the capture)."""
+        """Plain JSON-ready data (the per-period times stay in the captures)."""
         d = asdict(self)
         del d["reaction_us"]
         return d
 
+    @classmethod
+    def merge(cls, parts: list[RoundTrip]) -> RoundTrip:
+        """Rounds of one peer as one measurement: the reaction times pooled, counts summed."""
+        reaction = np.concatenate([p.reaction_us for p in parts])
+        first = parts[0]
+        return cls(first.peer, first.what, sum(p.frames for p in parts), ReactionStats.of(reaction),
+                   *(sum(getattr(p, f) for p in parts) for f in ("requests", "answered", "unanswered", "extra_answers",
+                                                               "unknown_answers", "driver_timeouts", "wall_s")),
+                   max(p.start_s for p in parts), [c for p in parts for c in p.captures], len(parts),
+                   [n for p in parts for n in p.notes], reaction)  # fmt: skip
+
 
 def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, periods: list[tuple[can.Message, can.Message]],
-                 out: Path, *, warmup: int = WARMUP, ready_timeout_s: float = 120.0) -> RoundTrip:  # fmt: skip
-    """Start the peer process, sniff, drive ``periods``, stop; pair and summarise."""
+                 out: Path, *, warmup: int = WARMUP, ready_timeout_s: float = 120.0, tag: str = "") -> RoundTrip:  # fmt: skip
+    """Start the peer process, sniff, drive ``periods``, stop; pair and summarise.
+    Files: ``out/<peer><tag>.log`` (the capture) and ``.txt`` (the peer's output)."""
     out.mkdir(parents=True, exist_ok=True)
-    node = NodeProcess(peer, argv, out / f"{peer}.txt")
-    capture: Capture | None = None
+    node = NodeProcess(peer, argv, out / f"{peer}{tag}.txt")
+    capture: Sniffer | None = None
     bus: can.BusABC | None = None
     notes: list[str] = []
-    path = out / f"{peer}.log"
+    path = out / f"{peer}{tag}.log"
     try:
+        t_start = time.perf_counter()
         node.start()
         node.wait_ready(ready_timeout_s)
-        capture = Capture(path, transport.bus_kwargs())
+        start_s = time.perf_counter() - t_start
+        capture = open_sniffer(path, transport)
         bus = can.Bus(**transport.bus_kwargs())
         stats = drive(bus, periods)
         time.sleep(SETTLE_S)
@@ -195,4 +231,4 @@ def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, pe
     pairs = pair_by_seq(cap.t_us, cap.arbitration_id, seq, skip=warmup)
     return RoundTrip(peer, what, len(periods) - warmup, ReactionStats.of(pairs.reaction_us), pairs.requests, pairs.answered,
                      pairs.unanswered, pairs.extra_answers, pairs.unknown_answers, stats.timeouts, stats.wall_s,
-                     str(path), notes, pairs.reaction_us)  # fmt: skip
+                     start_s, [str(path)], 1, notes, pairs.reaction_us)  # fmt: skip

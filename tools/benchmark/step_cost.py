@@ -6,6 +6,12 @@ checked to reproduce the run's torque requests). Each call is timed alone with
 ``time.perf_counter_ns``; the cost of one pair of clock reads, measured the same way on an
 empty call, is subtracted. The run is replayed until at least ``min_calls`` steps are timed.
 Garbage collection stays on, as in the node.
+
+Wall time per call counts the moments the OS ran something else: on a shared machine a few
+calls in ten thousand take milliseconds, enough to move the mean. So the CPU time of the
+whole replay (``time.process_time_ns``, which stops while the process is not running), less
+the clock reads, over the calls, is reported beside it as ``cpu_mean_us``: the figure the
+step target is checked against.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ class StepCost:
     p50_us: float
     p99_us: float
     max_us: float
+    cpu_mean_us: float  # process CPU time over the calls (the OS's interruptions left out)
     clock_overhead_us: float  # subtracted from every call
     replay_matches: bool  # the replay gave the offline run's torque requests
 
@@ -74,6 +81,7 @@ def time_steps(inputs: OfflineInputs, feedback: str, scenario: str, min_calls: i
     torque = np.empty(len(inps))
     i = 0
     step = core.step
+    cpu0 = time.process_time_ns()
     for _ in range(passes):
         st = cfg.initial_state(inputs.y0_radps)
         for k, inp in enumerate(inps):
@@ -82,12 +90,13 @@ def time_steps(inputs: OfflineInputs, feedback: str, scenario: str, min_calls: i
             samples[i] = clock() - t0
             torque[k] = out.brake_torque_nm
             i += 1
+    cpu_ns = time.process_time_ns() - cpu0 - overhead * len(samples)
     q = bus_quantiser()
     replayed = np.array([q("torque_request", t) for t in torque])
     matches = bool(np.allclose(replayed, inputs.run.columns["brake_torque_cmd_nm"], atol=1e-9, rtol=0))
     us = np.maximum(samples - overhead, 0) / 1e3
     return StepCost(feedback, scenario, len(us), float(us.mean()), percentile(us, 50.0), percentile(us, 99.0),
-                    float(us.max()), overhead / 1e3, matches)  # fmt: skip
+                    float(us.max()), max(cpu_ns, 0) / len(samples) / 1e3, overhead / 1e3, matches)  # fmt: skip
 
 
 def measure(min_calls: int = 20000) -> dict[str, StepCost]:

@@ -1,6 +1,6 @@
 """The order of one bench run, every measurement in the same run on the same transport.
 
-1. reaction times (a)-(c): the floor, the naive echo, the ECU, back to back, one driver;
+1. reaction times (a)-(c): the floor, the naive echo, the ECU in turn, in rounds, one driver;
 2. the ECU's per-frame profile;
 3. cycle jitter (d): the plant in real time, then cangen where vcan exists;
 4. lockstep speed (e): cores, in process, then processes on the remote hub and on socketcan;
@@ -16,19 +16,43 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
 from scenarios.reader import load
+from tools.bench_run import READY_TIMEOUT_S
 from tools.transport import Hub, Transport, vcan_present
 
-from . import echo, ecu_reaction, floor, jitter, lockstep, machine, step_cost
+from . import echo, ecu_reaction, floor, jitter, lockstep, machine, sniffer, step_cost
 from .frame_profile import profile
 from .inputs import offline_inputs
-from .roundtrip import WARMUP, measure_peer, request_messages
+from .roundtrip import WARMUP, RoundTrip, measure_peer, request_messages
+from .scenario_copy import with_end_time
 
 STAGES = ("reaction", "profile", "jitter", "lockstep", "step_cost")
 LOCKSTEP_SCENARIO = "paper-fig5"
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How much each stage measures: on the host about 1 minute in all; inside the TCG guest,
+    where Python runs tens of times slower and a process takes 20-30 s to start, fewer
+    periods in one round, a 1 s lockstep run on socketcan only and one pass of step timing
+    (about 6 minutes there)."""
+
+    frames: int = 3000  # periods per reaction peer, all rounds together
+    rounds: int = 3  # floor, naive, ECU in turn this many times (each a fresh process)
+    lockstep_seconds: float | None = None  # None: the scenario's own end time
+    step_calls: int = 20000  # at least this many timed EcuCore.step calls per feedback
+    lockstep_transports: tuple[str, ...] = ("remote", "socketcan")  # with processes (socketcan: where vcan0 is)
+
+    @classmethod
+    def default(cls, inside_guest: bool, frames: int | None = None) -> Sizes:
+        # In the guest the hub's lockstep (measured by the host's run) is left out: each run
+        # over processes costs there about 1.5 minutes, mostly in starting Python.
+        base = cls(1000, 1, 1.0, 1, ("socketcan",)) if inside_guest else cls()
+        return base if frames is None else replace(base, frames=frames)
 
 
 class _Recorder:
@@ -58,10 +82,12 @@ class _Recorder:
         self.log(f"bench: {name} skipped: {reason}")
 
 
-def run(out: Path, transport: Transport, *, frames: int = 3000, stages: tuple[str, ...] = STAGES,
+def run(out: Path, transport: Transport, *, sizes: Sizes | None = None, stages: tuple[str, ...] = STAGES,
         python: str = sys.executable, log: Callable[[str], None] = print) -> dict[str, Any]:  # fmt: skip
     """Run the stages into ``out``; returns the plain result document (see ``report``)."""
     out.mkdir(parents=True, exist_ok=True)
+    sizes = sizes or Sizes.default(machine.in_guest())
+    frames = sizes.frames
     rec = _Recorder(log)
     t_start = time.perf_counter()
     doc = {
@@ -69,7 +95,9 @@ def run(out: Path, transport: Transport, *, frames: int = 3000, stages: tuple[st
         "machine": machine.describe(),
         "frames": frames,
         "warmup": WARMUP,
+        "sizes": asdict(sizes),
         "driver": "closed loop: VehicleSpeedRef + WheelSpeed, wait for the answer, 1 ms pause",
+        "sniffer": sniffer.describe(transport),
     }
     hub = None
     try:
@@ -77,7 +105,7 @@ def run(out: Path, transport: Transport, *, frames: int = 3000, stages: tuple[st
             hub = Hub(out / "hub.txt").start()
             transport = Transport("remote", hub.channel, transport.reason)
         if "reaction" in stages:
-            _reaction(rec, out, transport, frames, python)
+            _reaction(rec, out, transport, frames, sizes.rounds, python)
         if "profile" in stages:
             periods = max(100, min(frames, 2000))
             p = rec.run("profile", lambda: profile(transport.bus_kwargs(), transport.interface, periods))
@@ -88,9 +116,9 @@ def run(out: Path, transport: Transport, *, frames: int = 3000, stages: tuple[st
         if hub is not None:
             hub.stop()
     if "lockstep" in stages:
-        _lockstep(rec, out)
+        _lockstep(rec, out, sizes)
     if "step_cost" in stages:
-        costs = rec.run("step_cost", step_cost.measure)
+        costs = rec.run("step_cost", lambda: step_cost.measure(sizes.step_calls))
         rec.results["step_cost"] = {k: v.to_dict() for k, v in costs.items()} if costs else None
     doc["machine"]["load_average_at_end"] = machine.load_average()
     doc.update(rec.results)
@@ -100,8 +128,8 @@ def run(out: Path, transport: Transport, *, frames: int = 3000, stages: tuple[st
     return doc
 
 
-def _reaction(rec: _Recorder, out: Path, transport: Transport, frames: int, python: str) -> None:
-    periods = request_messages(offline_inputs(load(ecu_reaction.SCENARIO)), WARMUP + frames)
+def _reaction(rec: _Recorder, out: Path, transport: Transport, frames: int, rounds: int, python: str) -> None:
+    inputs = offline_inputs(load(ecu_reaction.SCENARIO))
     i, ch = transport.interface, transport.channel
     peers = (
         ("floor", "raw AF_CAN socket echo" if i == "socketcan" else "python-can remote client, raw echo",
@@ -109,13 +137,22 @@ def _reaction(rec: _Recorder, out: Path, transport: Transport, frames: int, pyth
         ("naive", "python-can + cantools echo, library defaults", echo.argv(python, i, ch)),
         ("ecu", f"abs-ecu, scenario {ecu_reaction.SCENARIO}", ecu_reaction.argv(python, i, ch)),
     )  # fmt: skip
-    results: dict[str, Any] = {}
-    for name, what, argv in peers:
-        r = rec.run(f"reaction:{name}", lambda: measure_peer(name, what, argv, transport, periods, out / "reaction"))
-        if r is not None and name == "ecu":
-            r.notes.extend(ecu_reaction.cross_check(Path(r.capture), r.reaction_us, WARMUP))
-        results[name] = r.to_dict() if r is not None else None
-    rec.results["reaction"] = results
+    rounds = max(1, min(rounds, frames))
+    per_round = [frames // rounds + (r < frames % rounds) for r in range(rounds)]
+    parts: dict[str, list[Any]] = {name: [] for name, _, _ in peers}
+    for r, n in enumerate(per_round):
+        periods = request_messages(inputs, WARMUP + n)
+        tag = f"-{r + 1}" if rounds > 1 else ""
+        for name, what, argv in peers:
+            label = f"reaction:{name}" + (f" (round {r + 1}/{rounds})" if rounds > 1 else "")
+            part = rec.run(label, lambda: measure_peer(name, what, argv, transport, periods, out / "reaction", tag=tag))
+            if part is None:
+                rec.errors.setdefault(f"reaction:{name}", rec.errors.pop(label))
+                continue
+            if name == "ecu":
+                part.notes.extend(ecu_reaction.cross_check(Path(part.captures[0]), part.reaction_us, WARMUP))
+            parts[name].append(part)
+    rec.results["reaction"] = {name: (RoundTrip.merge(p).to_dict() if p else None) for name, p in parts.items()}
 
 
 def _jitter(rec: _Recorder, out: Path, transport: Transport, python: str) -> None:
@@ -132,20 +169,42 @@ def _jitter(rec: _Recorder, out: Path, transport: Transport, python: str) -> Non
     rec.results["jitter"] = results
 
 
-def _lockstep(rec: _Recorder, out: Path) -> None:
-    doc = load(LOCKSTEP_SCENARIO)
+def _lockstep(rec: _Recorder, out: Path, sizes: Sizes) -> None:
+    seconds = sizes.lockstep_seconds
+    if seconds is None:
+        doc = load(LOCKSTEP_SCENARIO)
+    else:
+        doc = load(with_end_time(LOCKSTEP_SCENARIO, seconds, out / "lockstep"))
     results: dict[str, Any] = {}
     for name, fn in (("cores", lambda: lockstep.cores(doc)), ("inprocess", lambda: lockstep.inprocess(doc))):
         r = rec.run(f"lockstep:{name}", fn)
         results[name] = r.to_dict() if r else None
-    remote = Transport("remote", "", "python-can-remote hub on 127.0.0.1")
-    r = rec.run("lockstep:remote", lambda: lockstep.processes(doc, remote, out / "lockstep-remote"))
-    results["remote"] = r.to_dict() if r else None
-    if vcan_present("vcan0"):
-        sc = Transport("socketcan", "vcan0", "socketcan on vcan0")
-        r = rec.run("lockstep:socketcan", lambda: lockstep.processes(doc, sc, out / "lockstep-socketcan"))
-        results["socketcan"] = r.to_dict() if r else None
-    else:
-        rec.skip("lockstep:socketcan", "no vcan0 here (the kernel has no CAN); run with --vm for it")
-        results["socketcan"] = None
+    slow = _slow_start(rec)
+    for name, transport in (("remote", Transport("remote", "", "python-can-remote hub on 127.0.0.1")),
+                            ("socketcan", Transport("socketcan", "vcan0", "socketcan on vcan0"))):  # fmt: skip
+        why = ""
+        if name not in sizes.lockstep_transports:
+            why = "left out inside the guest (about 1.5 min there); the host's run measures it"
+        elif name == "socketcan" and not vcan_present("vcan0"):
+            why = "no vcan0 here (the kernel has no CAN); run with --vm for it"
+        if why:
+            rec.skip(f"lockstep:{name}", why)
+            results[name] = None
+            continue
+        where = out / f"lockstep-{name}"
+        if slow:
+            r = rec.run(f"lockstep:{name}", lambda: lockstep.own_processes(doc, transport, where, slow))
+        else:
+            r = rec.run(f"lockstep:{name}", lambda: lockstep.processes(doc, transport, where))
+        results[name] = r.to_dict() if r else None
     rec.results["lockstep"] = results
+
+
+def _slow_start(rec: _Recorder) -> str:
+    """Why ``run_bench`` cannot start the nodes here, if this run's abs-ecu start shows it
+    (its 20 s wait is cut fine: a node that took 75 % of it once may take all of it next)."""
+    ecu = (rec.results.get("reaction") or {}).get("ecu")
+    if ecu and ecu["start_s"] >= 0.75 * READY_TIMEOUT_S:
+        return (f"abs-ecu took {ecu['start_s']:.0f} s to start in this run, and run_bench waits "
+                f"{READY_TIMEOUT_S:g} s (tools.bench_run.READY_TIMEOUT_S) for each node")
+    return ""

@@ -32,7 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vm", action="store_true", help="run the whole bench inside the QEMU guest (real SocketCAN, vcan0)")
     p.add_argument("--interface", choices=("socketcan", "remote"),
                    help="default: socketcan on vcan0 when present, else the remote hub")  # fmt: skip
-    p.add_argument("--frames", type=int, default=3000, metavar="N", help="periods driven per peer (default 3000)")
+    p.add_argument("--frames", type=int, metavar="N",
+                   help="periods driven per peer (default 3000; 1000 inside the QEMU guest)")  # fmt: skip
     p.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     p.add_argument("--vm-timeout", type=float, default=GUEST_TIMEOUT_S, metavar="S",
                    help=f"with --vm: kill the guest after S seconds (default {GUEST_TIMEOUT_S:g})")  # fmt: skip
@@ -40,15 +41,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.frames < 1:
+    if args.frames is not None and args.frames < 1:
         raise BenchError(f"--frames must be at least 1, not {args.frames}")
     if args.vm:
         return _in_guest(args)
-    from ..benchmark import report, suite  # heavy imports only when run
+    from ..benchmark import machine, report, suite  # heavy imports only when run
 
     transport = choose(args.interface, None)
     print(f"abs-bench bench: {transport.reason}", flush=True)
-    doc = report.finish(suite.run(args.out, transport, frames=args.frames, log=lambda s: print(s, flush=True)))
+    sizes = suite.Sizes.default(machine.in_guest(), args.frames)
+    doc = report.finish(suite.run(args.out, transport, sizes=sizes, log=lambda s: print(s, flush=True)))
     path = report.write(doc, args.out)
     print()
     print(report.table(doc))
@@ -63,7 +65,9 @@ def _in_guest(args: argparse.Namespace) -> int:
 
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    argv = [sys.executable, "-m", "tools.cli", "bench", "--out", str(out), "--frames", str(args.frames)]
+    argv = [sys.executable, "-m", "tools.cli", "bench", "--out", str(out)]
+    if args.frames is not None:
+        argv += ["--frames", str(args.frames)]
     if args.interface:
         argv += ["--interface", args.interface]
     if args.strict:
