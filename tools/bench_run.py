@@ -35,7 +35,7 @@ from .join import join, load_record
 from .report import write_results
 from .transport import Hub, Transport, terminate
 
-READY_TIMEOUT_S = 20.0
+READY_TIMEOUT_S = 120.0  # a node starts in about 1 s here, but 20-30 s in the TCG guest
 
 
 @dataclass

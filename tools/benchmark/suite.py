@@ -51,7 +51,7 @@ class Sizes:
     def default(cls, inside_guest: bool, frames: int | None = None) -> Sizes:
         # In the guest the hub's lockstep (measured by the host's run) is left out: each run
         # over processes costs there about 1.5 minutes, mostly in starting Python.
-        base = cls(1000, 1, 1.0, 1, ("socketcan",)) if inside_guest else cls()
+        base = cls(500, 1, 1.0, 1, ("socketcan",)) if inside_guest else cls()
         return base if frames is None else replace(base, frames=frames)
 
 

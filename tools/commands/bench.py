@@ -33,7 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", choices=("socketcan", "remote"),
                    help="default: socketcan on vcan0 when present, else the remote hub")  # fmt: skip
     p.add_argument("--frames", type=int, metavar="N",
-                   help="periods driven per peer (default 3000; 1000 inside the QEMU guest)")  # fmt: skip
+                   help="periods driven per peer (default 3000; 500 inside the QEMU guest)")  # fmt: skip
     p.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     p.add_argument("--vm-timeout", type=float, default=GUEST_TIMEOUT_S, metavar="S",
                    help=f"with --vm: kill the guest after S seconds (default {GUEST_TIMEOUT_S:g})")  # fmt: skip
