@@ -12,6 +12,8 @@ PYTEST_ARGS ?=
 ABS_BENCH := $(VENV)/bin/abs-bench
 # Only the files that hold vcan tests: collecting all of tests/ costs minutes in the guest.
 VCAN_TESTS := $(shell grep -l 'pytest.mark.vcan' tests/test_*.py)
+# In the guest: no .pytest_cache written over 9p; no hypothesis plugin (its import alone takes ~10 s there).
+VCAN_GUEST_OPTS := -p no:cacheprovider -p no:hypothesispytest
 # Where they can run: host (vcan0 is up), create (`abs-bench vcan up` can make it), guest
 # (QEMU is installed), or "none: why".
 VCAN_WHERE = $(PY) -c 'from tools import vcan_vm as v; up, why = v.vcan0_status(); \
@@ -47,7 +49,7 @@ test-vcan: $(STAMP)
 	create) $(ABS_BENCH) vcan up && $(PY) -m pytest -m vcan $(VCAN_TESTS) $(PYTEST_ARGS); $(PYTEST_RC) ;; \
 	guest) echo "test-vcan: no vcan0 here; running the vcan tests in a QEMU guest"; \
 		$(ABS_BENCH) vcan vm --timeout $(VCAN_TIMEOUT) --cwd $(CURDIR) -- \
-			$(abspath $(PY)) -m pytest -m vcan -p no:cacheprovider $(VCAN_TESTS) $(PYTEST_ARGS); $(PYTEST_RC) ;; \
+			$(abspath $(PY)) -m pytest -m vcan $(VCAN_GUEST_OPTS) $(VCAN_TESTS) $(PYTEST_ARGS); $(PYTEST_RC) ;; \
 	*) echo "test-vcan: skipped: $${where#none: }"; \
 		[ "$$ABS_BENCH_REQUIRE_VCAN" != 1 ] || { echo "test-vcan: ABS_BENCH_REQUIRE_VCAN=1: failing"; exit 1; } ;; \
 	esac

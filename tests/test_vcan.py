@@ -48,10 +48,13 @@ END_TIME = "0.5 s"  # 500 periods: long enough to settle (t > 0.2 s), short for 
 PERIODS = 500
 SLIP_TOL = 0.005  # true slip vs target after SETTLE_S
 SETTLE_S = 0.2
-CMD_TIMEOUT = "10"  # lockstep: seconds the plant waits for a BrakeCmd; a slow guest is no loss
+CMD_TIMEOUT = "60"  # lockstep: seconds the plant waits for a BrakeCmd; a slow guest (or a paused ECU) is no loss
 READY_S = 300.0  # a node prints "ready on" within this (a Python start in the guest is slow)
 RUN_S = 600.0  # a whole run ends within this
-CANGEN_FRAMES = 1000  # random frames; each has about a 2e-6 chance to look good (see hazards)
+# Random frames, fewer than a socket's default receive buffer holds (278 frames on vcan0):
+# however slow a node is, none is dropped, so its counts are exact. Each frame has about a
+# 2e-6 chance to look good (see hazards).
+CANGEN_FRAMES = 150
 FAKE_SEQ = 40000  # WheelSpeed seqs of forged frames: the plant never sends them in a short run
 CODEC = dbc.get_codec()
 BIN = Path(sys.executable).parent  # the venv's console scripts
@@ -253,16 +256,15 @@ class Node:
 
 
 @contextlib.contextmanager
-def cleanup(procs: list[Any]) -> Iterator[None]:
+def cleanup(nodes: list[Node]) -> Iterator[None]:
     """Kill whatever process is still running when the block ends (a failed fixture)."""
     try:
         yield
     finally:
-        for p in procs:
-            proc = p.proc if isinstance(p, Node) else p
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        for node in nodes:
+            if node.proc.poll() is None:
+                node.proc.kill()
+                node.proc.wait()
 
 
 def decode_all(frames: Iterable[LogFrame]) -> list[Any]:
@@ -379,37 +381,54 @@ def good_crc(arbitration_id: int, data: bytes) -> bytes:
 
 @pytest.fixture(scope="module")
 def noisy(scenario: Path, tmp_path_factory: pytest.TempPathFactory) -> NoisyRun:
-    """ECU and plant started by hand on vcan0, noise from cangen and cansend while they run."""
-    d = tmp_path_factory.mktemp("noisy")
+    """ECU and plant started by hand on vcan0, noise from cangen and cansend while they run.
+
+    About 1 run in 3000 cangen sends a frame no receiver can tell from a good one (see
+    ``hazards``); the nodes must survive it, and the run is done once more with new noise.
+    """
+    run = noisy_run(scenario, tmp_path_factory.mktemp("noisy"))
+    if hazards(run.random):
+        assert (run.ecu_status, run.plant_status) == (0, 0), run.ecu_text + run.plant_text
+        run = noisy_run(scenario, tmp_path_factory.mktemp("noisy"))
+    return run
+
+
+def noisy_run(scenario: Path, d: Path) -> NoisyRun:
+    """One run of ``noisy`` in folder ``d``."""
     bus = ["--scenario", str(scenario), "--interface", "socketcan", "--channel", CHANNEL]
     start, stop = bench_control(dbc.BenchCommand.START, 1), bench_control(dbc.BenchCommand.STOP, 2)
     before, during = forged_for_ecu(FAKE_SEQ), [*forged_for_plant(), *forged_for_ecu(FAKE_SEQ + 100)]
+    cangen = ["cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r", "-n", str(CANGEN_FRAMES), "-v"]
     with Candump(d / "candump.log") as dump:
         ecu = Node.start("abs-ecu", [*command("abs-ecu", "ecu.node"), *bus, "--record", str(d / "ecu.f64")], d / "ecu.txt")
         plant = Node.start("abs-plant", [*command("abs-plant", "plant_emulator.node"), *bus, "--mode", "lockstep",
                                          "--wait-start", "--start-timeout", str(RUN_S), "--cmd-timeout", CMD_TIMEOUT,
                                          "--record", str(d / "plant.f64")], d / "plant.txt")  # fmt: skip
-        procs: list[Any] = [ecu, plant]
-        with cleanup(procs):
+        nodes = [ecu, plant]
+        with cleanup(nodes):
             ecu.wait_ready()
             plant.wait_ready()
             cansend(*before)  # before START: the ECU's first EcuDiag counts them on any machine
             cansend(start)
-            _wait_for_wheel_speed(dump, plant)  # the plant is in its loop now: noise it counts
-            with open(d / "cangen.txt", "wb") as out:
-                cangen = subprocess.Popen(["stdbuf", "-oL", "cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r",
-                                           "-n", str(CANGEN_FRAMES), "-v"], stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
-            procs.append(cangen)
-            cansend(*during)
-            cangen_status = cangen.wait(RUN_S)
+            _wait_for_wheel_speed(dump, plant)
+            # The ECU paused, the plant waits in its loop for a BrakeCmd (lockstep): it reads all
+            # of these, however fast the machine. cangen comes after: a fast run may end first.
+            ecu.proc.send_signal(signal.SIGSTOP)
+            try:
+                cansend(*during)
+            finally:
+                ecu.proc.send_signal(signal.SIGCONT)
+            gen = Node.start("cangen", cangen, d / "cangen.txt")
+            nodes.append(gen)
+            cangen_status = gen.wait()
             plant_status = plant.wait()
             cansend(stop)  # after all the noise: the ECU has counted every frame
             ecu_status = ecu.wait()
-    cangen_frames = parse_cangen((d / "cangen.txt").read_text()) if cangen_status == 0 else []
+    random = parse_cangen(gen.text())
     frames = dump.frames()
     forged = [*before, *during]
-    return NoisyRun(d, ecu_status, plant_status, ecu.text(), plant.text(), frames, forged, cangen_frames,
-                    without(frames, [*forged, *cangen_frames, start, stop]), cangen_status)  # fmt: skip
+    return NoisyRun(d, ecu_status, plant_status, ecu.text(), plant.text(), frames, forged, random,
+                    without(frames, [*forged, *random, start, stop]), cangen_status)  # fmt: skip
 
 
 def _wait_for_wheel_speed(dump: Candump, plant: Node) -> None:
@@ -418,7 +437,7 @@ def _wait_for_wheel_speed(dump: Candump, plant: Node) -> None:
     while not any(isinstance(d, dbc.WheelSpeed) for d in decode_all(parse_candump("\n".join(dump.lines())))):
         assert plant.proc.poll() is None or "periods" in plant.text(), f"abs-plant exited: {plant.text()}"
         assert time.monotonic() < deadline, "no WheelSpeed on the bus after START"
-        time.sleep(0.05)
+        time.sleep(0.01)
 
 
 # -- abs-bench run beside candump -------------------------------------------------------------
@@ -550,7 +569,7 @@ def clean_noise(noisy: NoisyRun) -> NoisyRun:
     assert noisy.cangen_status == 0, (noisy.dir / "cangen.txt").read_text()[-500:]
     assert not hazards(noisy.forged)  # the test's own frames are all bad
     bad = hazards(noisy.random)
-    if bad:  # about 1 run in 500: E2E (8-bit CRC) and an unprotected BenchControl cannot do better
+    if bad:  # twice in a row: about 1 in 10 million
         pytest.xfail(f"cangen sent {len(bad)} frame(s) that look good, e.g. {bad[0].cansend_arg()}")
     return noisy
 
@@ -583,19 +602,23 @@ def test_noise_gets_no_answer(clean_noise: NoisyRun) -> None:
 def test_ecu_counts_every_rejected_frame(clean_noise: NoisyRun) -> None:
     _, meta = clean_noise.record("ecu")
     expected = expected_rejections(clean_noise.noise, (dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl))
-    assert expected["BAD_CRC"] >= 32 and expected["WRONG_DLC"] >= 2 and expected["UNKNOWN_ID"] > 500
+    assert expected["BAD_CRC"] >= 32 and expected["WRONG_DLC"] >= 2 and expected["UNKNOWN_ID"] > CANGEN_FRAMES // 2
     assert meta["rejections"] == dict(expected) and meta["handled"] == PERIODS
-    # ... and says so on the bus: EcuDiag counts, wrapping at 256, never fall
+    # ... and says so on the bus: its EcuDiag counts (8 bits, wrapping; not here) never fall
     diags = of_type(clean_noise.nodes, dbc.EcuDiag)
     assert len(diags) >= PERIODS // 10
     assert diags[0].rej_bad_crc >= 16 and diags[0].rej_wrong_dlc >= 1  # the frames forged before START
     bad_crc = [d.rej_bad_crc for d in diags]
     assert bad_crc == sorted(bad_crc) and bad_crc[-1] <= expected["BAD_CRC"] < 256
+    assert diags[-1].rej_unknown_id <= expected["UNKNOWN_ID"] < 256
 
 
-def test_plant_counts_no_more_than_the_noise(clean_noise: NoisyRun) -> None:
+def test_plant_counts_the_forged_commands(clean_noise: NoisyRun) -> None:
     _, meta = clean_noise.record("plant")
-    expected = expected_rejections(clean_noise.noise, (dbc.BrakeCmd, dbc.BenchControl))
-    assert meta["unknown_ids"] <= expected["UNKNOWN_ID"]
-    assert all(n <= expected[reason] for reason, n in meta["rejections"].items()), (meta["rejections"], expected)
-    assert meta["rejected"] == sum(meta["rejections"].values())
+    reads = (dbc.BrakeCmd, dbc.BenchControl)
+    forged = expected_rejections(clean_noise.forged, reads)  # all read while the plant waited
+    assert forged == {"BAD_CRC": 16, "WRONG_DLC": 1}
+    every = expected_rejections(clean_noise.noise, reads)  # cangen's: those before the run's end
+    counted = Counter(meta["rejections"])
+    assert all(forged[r] <= counted[r] <= every[r] for r in {*every, *counted}), (counted, forged, every)
+    assert meta["unknown_ids"] <= every["UNKNOWN_ID"]
