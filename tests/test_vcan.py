@@ -6,7 +6,8 @@ Two lockstep runs of paper-fig5 cut to 0.5 s, each shared by several tests:
   capturing beside it, and ``abs-bench sim`` of the same scenario (run in this process);
 * ``noisy``: the README's manual run, ``abs-ecu`` and ``abs-plant --wait-start`` as two
   processes started by a ``cansend`` BenchControl START, with ``cangen`` random frames and
-  ``cansend`` corrupted frames of our own messages on the same bus.
+  ``cansend`` corrupted frames of our own messages on the same bus. What each node must
+  reject is worked out from what was sent (cangen's ``-v`` log and the forged frames).
 
 They need vcan0, can-utils and the project's venv, nothing else (``conftest.py`` skips them
 where those are missing); ``make test-vcan`` runs them here or in the QEMU guest. Timeouts
@@ -111,15 +112,18 @@ def parse_cangen(text: str) -> list[LogFrame]:
 
 
 def cansend(*frames: LogFrame) -> None:
+    """Put the frames on vcan0 with cansend, one process each, in order."""
     for f in frames:
         subprocess.run(["cansend", CHANNEL, f.cansend_arg()], check=True, capture_output=True, timeout=60)
 
 
 def frame(arbitration_id: int, data: bytes) -> LogFrame:
+    """A standard data frame to send."""
     return LogFrame(0.0, arbitration_id, False, bytes(data))
 
 
 def encoded(f: dbc.Frame) -> LogFrame:
+    """A typed frame as our codec puts it on the bus (good CRC)."""
     return frame(*CODEC.encode(f))
 
 
@@ -129,6 +133,7 @@ def bad_crc(f: LogFrame) -> LogFrame:
 
 
 def bench_control(command: dbc.BenchCommand, seq: int) -> LogFrame:
+    """The bench's BenchControl frame for a lockstep run (what abs-bench run sends)."""
     return encoded(dbc.BenchControl(command, dbc.BenchMode.LOCKSTEP, seq, 0))
 
 
@@ -227,7 +232,7 @@ class Candump:
 
 @dataclass
 class Node:
-    """A node process with its output in a file."""
+    """A process of a run (a node, abs-bench run, cangen), its output in a file."""
 
     name: str
     proc: subprocess.Popen[bytes]
@@ -239,9 +244,11 @@ class Node:
             return cls(name, subprocess.Popen(list(argv), stdout=fh, stderr=subprocess.STDOUT), out)
 
     def text(self) -> str:
+        """What the process printed so far."""
         return self.out.read_text(errors="replace")
 
     def wait_ready(self) -> None:
+        """Until it printed ``ready on`` (its bus is open); fails if it exits first."""
         deadline = time.monotonic() + READY_S
         while "ready on" not in self.text():
             assert self.proc.poll() is None, f"{self.name} exited at start: {self.text()}"
@@ -249,6 +256,7 @@ class Node:
             time.sleep(0.05)
 
     def wait(self, timeout_s: float = RUN_S) -> int:
+        """Its exit status; fails after ``timeout_s``."""
         try:
             return self.proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
@@ -273,6 +281,7 @@ def decode_all(frames: Iterable[LogFrame]) -> list[Any]:
 
 
 def of_type(frames: Iterable[LogFrame], kind: type) -> list[Any]:
+    """The decoded frames of one message type."""
     return [d for d in decode_all(frames) if isinstance(d, kind)]
 
 
@@ -311,6 +320,8 @@ def sim(scenario: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @dataclass(frozen=True)
 class BenchRun:
+    """What the ``bench`` fixture leaves for the tests."""
+
     out: Path  # abs-bench run's --out
     sim: Path  # abs-bench sim's --out
     status: int
@@ -337,6 +348,8 @@ def bench(scenario: Path, request: pytest.FixtureRequest, tmp_path_factory: pyte
 
 @dataclass(frozen=True)
 class NoisyRun:
+    """What the ``noisy`` fixture leaves for the tests."""
+
     dir: Path
     ecu_status: int
     plant_status: int
@@ -350,9 +363,11 @@ class NoisyRun:
 
     @property
     def noise(self) -> list[LogFrame]:
+        """Every frame put on the bus to be rejected."""
         return [*self.forged, *self.random]
 
     def record(self, node: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """(columns, metadata) of the ``plant`` or ``ecu`` record."""
         return dbc.read_record(self.dir / f"{node}.f64")
 
 

@@ -202,7 +202,7 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
             if mode == "lockstep":  # the new ECU must know that time is the frames' sequence
                 _bench_send(bench_bus, dbc.BenchCommand.START, bmode, 3)
         # Real time takes the scenario's duration; lockstep over a slow bus may take longer.
-        budget = run.end_time_s * (3.0 if mode == "realtime" else 60.0) + 30.0
+        budget = run.end_time_s * (3.0 if mode == "realtime" else 300.0) + 60.0  # TCG guests are 10-60x slower
         status = plant.wait(budget)
         if status is None:
             notes.append(f"abs-plant did not finish within {budget:.0f} s")
