@@ -85,8 +85,6 @@ class EcuNode:
         a_max = (veh.T_max + veh.b2N.hi / veh.b3.lo * veh.mu_p_max) * veh.b3.hi
         self.plausibility = Plausibility(a_max, cfg.period_s)
         self.error_frames = 0
-        self.last_seq = 0
-        self.last_demand = 0.0
         self.last_out: Any = None
         self.handled = 0
         self.tx_counter = 0  # BrakeCmd's own alive counter (E2E P2: one step per frame sent)
@@ -179,7 +177,7 @@ class EcuNode:
         self.state, out = self.core.step(self.state, inp)
         self._send(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq, out.brake_torque_nm, self.fault_flags))
         self.tx_counter = (self.tx_counter + 1) & 0xF
-        self.last_seq, self.last_demand, self.last_out = ws.seq, ws.brake_demand, out
+        self.last_out = out
         if self._seq_abs % STATUS_EVERY == 0:
             self._send_status(out.mode)
         self.handled += 1

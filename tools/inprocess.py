@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import can
 
@@ -35,6 +35,7 @@ class InProcessRun:
     wall_s: float
     ecu_restarts: int = 0
     fault_memory: dict | None = None  # merged over ECU restarts
+    ecu_rows: list = field(default_factory=list)  # every ECU's rows, restarts included
 
     def trace(self) -> dict:
         """The joined trace (the columns of ``abs-bench sim``), from the nodes' in-memory rows."""
@@ -45,7 +46,7 @@ class InProcessRun:
         from .join import join
 
         p = np.array(self.plant.rows, dtype=float).reshape(len(self.plant.rows), len(PLANT_COLUMNS))
-        rows = self._ecu_rows
+        rows = self.ecu_rows
         e = np.array(rows, dtype=float).reshape(len(rows), len(ECU_RECORD_COLUMNS))
         return join({c: p[:, i] for i, c in enumerate(PLANT_COLUMNS)}, {c: e[:, i] for i, c in enumerate(ECU_RECORD_COLUMNS)})
 
@@ -109,9 +110,7 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
         wall = time.perf_counter() - t0
         if ecu is not None:
             merge_fault_memory(memory, ecu.memory.as_dict())
-        result = InProcessRun(plant, ecu, plant.counters.periods, wall, restarts, memory)
-        result._ecu_rows = ecu_rows
-        return result
+        return InProcessRun(plant, ecu, plant.counters.periods, wall, restarts, memory, ecu_rows)
     finally:
         plant_bus.shutdown()
         ecu_bus.shutdown()
