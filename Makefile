@@ -23,25 +23,34 @@ VCAN_WHERE = $(PY) -c 'from tools import vcan_vm as v; up, why = v.vcan0_status(
 PYTEST_RC = rc=$$?; if [ $$rc -eq 5 ]; then echo "$@: pytest collected no tests"; \
 	[ "$$ABS_BENCH_REQUIRE_VCAN" = 1 ] && [ "$@" = test-vcan ] || rc=0; fi; exit $$rc
 
-.PHONY: demo test test-fast test-vcan venv clean
+# Run again with ABS_BENCH_PURE=1: the modules that make native compiles, as plain Python.
+PURE_TESTS := tests/test_native.py tests/test_nodes.py tests/test_plant.py tests/test_controller.py tests/test_codec.py tests/test_e2e.py tests/test_sliding_observer.py tests/test_ekf.py
+
+.PHONY: demo test test-fast test-vcan venv native clean
 
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,native]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# The hot modules compiled with mypyc into build/native (dbc/native.py); a no-op while fresh.
+native: $(STAMP)
+	$(PY) tools/native_build.py
+
+demo: native
 	$(VENV)/bin/abs-bench run --scenario $(SCENARIO) --out $(OUT)
 
-# Everything: the host suite, then the vcan tests wherever they can run.
-test: $(STAMP)
+# Everything: the host suite on the compiled build, the plain-Python sources' own tests of
+# the nodes and cores, then the vcan tests wherever they can run.
+test: native
 	$(PY) -m pytest -m "not vcan" $(PYTEST_ARGS); $(PYTEST_RC)
+	ABS_BENCH_PURE=1 $(PY) -m pytest -q -m "not vcan and not slow" $(PURE_TESTS) $(PYTEST_ARGS); $(PYTEST_RC)
 	@$(MAKE) --no-print-directory test-vcan
 
-test-vcan: $(STAMP)
+test-vcan: native
 	@where=$$($(VCAN_WHERE)) || exit 1; \
 	case "$$where" in \
 	host) echo "test-vcan: vcan0 is up here"; \
@@ -54,8 +63,8 @@ test-vcan: $(STAMP)
 		[ "$$ABS_BENCH_REQUIRE_VCAN" != 1 ] || { echo "test-vcan: ABS_BENCH_REQUIRE_VCAN=1: failing"; exit 1; } ;; \
 	esac
 
-test-fast: $(STAMP)
+test-fast: native
 	$(PY) -m pytest -m "not slow and not vcan"
 
 clean:
-	rm -rf out .pytest_cache
+	rm -rf out .pytest_cache build

@@ -12,9 +12,9 @@ class BusOpenError(Exception):
 def open_bus(interface: str | None = None, channel: str | None = None, **kwargs: object) -> can.BusABC:
     """``can.Bus`` with the given interface and channel; what is not given comes from
     python-can's configuration (CAN_INTERFACE, CAN_CHANNEL, its config file)."""
-    args = {k: v for k, v in (("interface", interface), ("channel", channel)) if v}
+    args: dict[str, object] = {k: v for k, v in (("interface", interface), ("channel", channel)) if v}
     try:
-        return can.Bus(**args, **kwargs)
+        return can.Bus(**args, **kwargs)  # type: ignore[arg-type]  # python-can's own keywords, checked there
     except Exception as exc:  # python-can raises OSError, CanError, ValueError, ImportError... here
         where = f"{interface or '(python-can config)'} {channel or ''}".strip()
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

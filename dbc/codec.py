@@ -192,8 +192,13 @@ class Codec:
                 raise KeyError(f"{message_name} has no encodable signal {signal_name!r}")
             q = make_quantise(field)
             # numpy scalars: round() of a numpy 1.x float is not an int; float() is exact
-            fn = (lambda v, q=q: q(float(v))) if field.kind == "float" else q
-            self._quantisers[(message_name, signal_name)] = fn
+            made: Callable[[Any], Any] = q
+            if field.kind == "float":
+
+                def made(v: Any, q: Callable[[Any], Any] = q) -> Any:
+                    return q(float(v))
+
+            self._quantisers[(message_name, signal_name)] = fn = made
         try:
             return float(fn(value))
         except KeyError:

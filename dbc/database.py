@@ -36,8 +36,8 @@ def _attribute(message: Message, name: str) -> object | None:
         if definition.type_name == "ENUM" and definition.choices is not None:
             return definition.choices[int(attr.value)]
         return attr.value
-    definition = dbc.attribute_definitions.get(name)
-    return None if definition is None else definition.default_value
+    default = dbc.attribute_definitions.get(name)
+    return None if default is None else default.default_value
 
 
 def cycle_time_ms(message: Message) -> int:

@@ -44,7 +44,7 @@ class FaultInjector:
     def silent(self, t_s: float) -> bool:
         return any(f.kind == "silence" for f in self.active(t_s))
 
-    def _msg(self, frame: object) -> can.Message:
+    def _msg(self, frame: dbc.Frame) -> can.Message:
         return dbc.to_message(*self.codec.encode(frame))
 
     def period(self, k: int, ref: dbc.VehicleSpeedRef, ws: dbc.WheelSpeed) -> PeriodFrames:

@@ -144,7 +144,9 @@ class Plant:
         t = self.t(st)
         sens, reading = wss.read(c.sensor, st.sensor, t, st.x2, noise_w)
         v_ref = max(0.0, c.vehicle.r_w * st.x1 + c.ref_speed_noise_std_mps * noise_v)
-        return st._replace(sensor=sens), Measurement(reading.omega_radps, reading.status, v_ref, c.driver.demand_at(t))
+        if sens is not st.sensor:  # (an ideal sensor keeps no state; _replace costs more than a period's RK4 step)
+            st = PlantState(st.k, st.x1, st.x2, st.distance_m, st.brake_nm, sens)
+        return st, Measurement(reading.omega_radps, reading.status, v_ref, c.driver.demand_at(t))
 
     def advance(self, st: PlantState, request_nm: float) -> tuple[PlantState, PeriodResult]:
         """Integrate [t_k, t_k + T) with the brake request held."""

@@ -78,7 +78,7 @@ def track_edges(sensor: WheelSpeedSensor, st: SensorState, t0: float, h: float, 
     dtheta = 0.5 * (w0 + w1) * h
     angle = st.angle_rad + dtheta
     if angle < pitch:
-        return st._replace(angle_rad=angle)
+        return SensorState(angle, st.last_edge_s, st.ref_edge_s, st.new_edges, st.held_radps)  # not _replace: per substep
     last, new = st.last_edge_s, st.new_edges
     detect = 0.5 * (w0 + w1) >= sensor.min_detect_radps
     res = sensor.timer_resolution_s
@@ -90,7 +90,7 @@ def track_edges(sensor: WheelSpeedSensor, st: SensorState, t0: float, h: float, 
             t_edge = round((t0 + frac * h) / res) * res
             last = t_edge
             new += 1
-    return st._replace(angle_rad=angle, last_edge_s=last, new_edges=new)
+    return SensorState(angle, last, st.ref_edge_s, new, st.held_radps)
 
 
 def read(sensor: WheelSpeedSensor, st: SensorState, t: float, omega_true: float, noise: float) -> tuple[SensorState, SensorReading]:

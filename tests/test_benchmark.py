@@ -25,7 +25,8 @@ from tools.capture_analysis import capture_from_messages, pair_answers
 from tools.transport import Hub, Transport
 
 HEADLINE = ("raw_roundtrip_p99_us", "naive_echo_p99_us", "ecu_reaction_p99_us", "ecu_step_us",
-            "lockstep_realtime_factor", "plant_jitter_p99_us", "cangen_jitter_p99_us")  # fmt: skip
+            "lockstep_realtime_factor", "lockstep_realtime_factor_pure", "plant_jitter_p99_us",
+            "cangen_jitter_p99_us")  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -193,9 +194,10 @@ def test_bench_command_writes_bench_json(tmp_path):
     for key in HEADLINE:
         assert key in doc, key
     for key in ("raw_roundtrip_p99_us", "naive_echo_p99_us", "ecu_reaction_p99_us", "ecu_step_us",
-                "lockstep_realtime_factor", "plant_jitter_p99_us"):  # fmt: skip
+                "lockstep_realtime_factor", "lockstep_realtime_factor_pure", "plant_jitter_p99_us"):  # fmt: skip
         assert doc[key] is not None and doc[key] > 0, key
-    assert set(doc["lockstep"]) == {"cores", "inprocess", "remote", "socketcan"}
+    assert set(doc["lockstep"]) == {"cores", "inprocess", "inprocess_pure", "remote", "socketcan"}
+    assert doc["lockstep"]["inprocess_pure"]["native"].startswith("off")  # the plain sources, beside the build
     assert "| target |" in run.stdout and "wrote" in run.stdout
 
 

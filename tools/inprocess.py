@@ -1,4 +1,4 @@
-"""Lockstep in one process and one thread: both nodes' shells over python-can's virtual bus.
+"""Lockstep in one process and one thread: both nodes' shells over an in-process link.
 
 The plant sends period k's frames, the ECU handles what it received and answers, the
 plant takes the answer and integrates; no threads, so no scheduler between the two. The
@@ -7,30 +7,28 @@ same node code as the separate processes, for tests and for the benchmark's spee
 
 from __future__ import annotations
 
-import itertools
+import gc
 import time
 from dataclasses import dataclass, field
 
-import can
-
 from ecu.config import ecu_config
-from ecu.node import RECORD_COLUMNS as ECU_RECORD_COLUMNS
-from ecu.node import EcuNode
+from ecu.shell import RECORD_COLUMNS as ECU_RECORD_COLUMNS
+from ecu.shell import EcuNode
 from plant_emulator.config import plant_config
-from plant_emulator.node import PlantNode
+from plant_emulator.shell import PlantNode
 from scenarios.common import read_run
 from scenarios.faults import Fault, read_faults
 
-from .faults_report import merge_fault_memory
 from scenarios.reader import Document
 
-_channels = itertools.count()
+from .faults_report import merge_fault_memory
+from .loopback import link
 
 
 @dataclass
 class InProcessRun:
     plant: PlantNode
-    ecu: EcuNode
+    ecu: EcuNode | None  # None: killed at the end of the run
     periods: int
     wall_s: float
     ecu_restarts: int = 0
@@ -41,7 +39,7 @@ class InProcessRun:
         """The joined trace (the columns of ``abs-bench sim``), from the nodes' in-memory rows."""
         import numpy as np
 
-        from plant_emulator.node import RECORD_COLUMNS as PLANT_COLUMNS
+        from plant_emulator.shell import RECORD_COLUMNS as PLANT_COLUMNS
 
         from .join import join
 
@@ -58,7 +56,7 @@ class InProcessRun:
 
 def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None,
                  faults: tuple[Fault, ...] = ()) -> InProcessRun:  # fmt: skip
-    """Run the scenario in lockstep through both node shells on a virtual bus.
+    """Run the scenario in lockstep through both node shells over an in-process link (``tools.loopback``).
 
     Frame faults go to the plant's injector; ``ecu_kill`` is played by not handing frames
     to the ECU for its duration and then starting a fresh ECU (a restart: no state kept);
@@ -66,21 +64,23 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
     """
     run = read_run(doc)
     faults = read_faults(doc, run.period_s) + tuple(faults)
-    channel = f"abs-bench-inprocess-{next(_channels)}"
-    plant_bus = can.Bus(interface="virtual", channel=channel)
-    ecu_bus = can.Bus(interface="virtual", channel=channel)
+    plant_bus, ecu_bus = link(2, "inprocess")
     try:
         plant = PlantNode(plant_config(doc), plant_bus, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps,
                           mode="lockstep", seed=seed, faults=faults)  # fmt: skip
         ecfg = ecu_config(doc)
-        ecu = EcuNode(ecfg, ecu_bus)
-        ecu.lockstep = True
-        ecu_rows: list = ecu.rows
+        first = EcuNode(ecfg, ecu_bus)
+        first.lockstep = True
+        ecu_rows: list = first.rows
+        ecu: EcuNode | None = first
         memory: dict[str, dict] = {}
         restarts = 0
         kills = [f for f in faults if f.kind == "ecu_kill"]
         plant_kill = min((f.start_s for f in faults if f.kind == "plant_kill"), default=None)
         n = plant.n_max if max_periods is None else min(plant.n_max, max_periods)
+        # The configuration, codec tables and imports are long-lived: out of the collector's
+        # sight, its passes over the young objects of each period stay short.
+        gc.freeze()
         t0 = time.perf_counter()
         plant.begin()
         k = 0
@@ -108,6 +108,7 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
             if not plant.end_period(k, seq, cmd, False):
                 break
         wall = time.perf_counter() - t0
+        gc.unfreeze()
         if ecu is not None:
             merge_fault_memory(memory, ecu.memory.as_dict())
         return InProcessRun(plant, ecu, plant.counters.periods, wall, restarts, memory, ecu_rows)

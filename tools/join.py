@@ -30,7 +30,7 @@ def unwrap16(seq: np.ndarray) -> np.ndarray:
     """Sequence numbers in recording order, unwrapped past 65535 -> 0."""
     if seq.size == 0:
         return seq.astype(np.int64)
-    d = np.diff(seq.astype(np.int64)) % 65536
+    d = np.mod(np.diff(seq.astype(np.int64)), 65536)
     d[d > 32768] -= 65536  # a step back (a repeat) stays a step back
     return np.concatenate(([int(seq[0])], int(seq[0]) + np.cumsum(d)))
 

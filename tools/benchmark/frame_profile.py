@@ -25,17 +25,27 @@ warm one: caches and the vCPU go cold while idle). The same frames through an
 uninstrumented ``EcuNode`` give the plain ``handle`` time beside it, so the timers' own cost
 shows; a third pass under ``cProfile`` names the functions the time goes to (their shares
 are cProfile's, whose per-call overhead inflates small functions).
+
+The instruments are Python: a subclass of ``EcuNode`` and wrappers put in its attributes,
+which the mypyc build's native classes refuse. Where that build is in use, the profile runs
+in a fresh interpreter with it off (``ABS_BENCH_PURE=1``): it names where the time of the
+plain-Python node goes, and ``compiled_plain_handle_p50_us`` (the uninstrumented node, here,
+compiled) gives the node as it runs beside it.
 """
 
 from __future__ import annotations
 
 import cProfile
 import itertools
+import json
+import os
 import pstats
 import select
+import subprocess
+import sys
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -43,8 +53,9 @@ import can
 import numpy as np
 
 import dbc
+from dbc import native
 from ecu.config import ecu_config
-from ecu.node import EcuNode
+from ecu.shell import EcuNode
 from scenarios.reader import load
 from tools.latency import percentile
 
@@ -130,6 +141,8 @@ class FrameProfile:
     frames_sent_per_period: float
     wait_s: float
     hot_functions: list[dict[str, Any]]  # cProfile of the plain node: the top functions by own time
+    build: str = ""  # the build the sections were measured on (dbc/native.py's status)
+    compiled_plain_handle_p50_us: float | None = None  # the uninstrumented node in the mypyc build, if used
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -192,7 +205,35 @@ def _hot_functions(stats: pstats.Stats, top: int) -> list[dict[str, Any]]:
 
 def profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int = 1000, warmup: int = 50,
             wait_s: float = 0.005, top: int = 12) -> FrameProfile:  # fmt: skip
-    """Profile ``EcuNode.handle`` over ``periods`` periods on the given bus (None: virtual)."""
+    """Profile ``EcuNode.handle`` over ``periods`` periods on the given bus (None: virtual);
+    in a plain-Python interpreter where the mypyc build is in use (see the module doc)."""
+    if not native.compiled():
+        return _profile(bus_kwargs, transport, periods, warmup, wait_s, top)
+    args = json.dumps([bus_kwargs, transport, periods, warmup, wait_s, top])
+    code = ("import json, sys; from tools.benchmark.frame_profile import profile; "
+            "print(json.dumps(profile(*json.loads(sys.argv[1])).to_dict()))")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", code, args], capture_output=True, text=True, timeout=900,
+                          env={**os.environ, native.PURE_ENV: "1"}, check=False)  # fmt: skip
+    if done.returncode != 0:
+        raise RuntimeError(f"the plain-Python profile failed: {(done.stderr.strip().splitlines() or ['?'])[-1]}")
+    pure = FrameProfile(**json.loads(done.stdout.strip().splitlines()[-1]))
+    doc = load(SCENARIO)
+    frames = request_messages(offline_inputs(doc), warmup + periods)
+    plain_ns = np.zeros(len(frames), dtype=np.int64)
+    node_bus, feeder = _buses(bus_kwargs)
+    try:
+        plain = EcuNode(ecu_config(doc), node_bus, exit_on_stop=False)
+        _feed(plain, feeder, frames, lambda k, r, h: plain_ns.__setitem__(k, h), wait_s)
+    finally:
+        node_bus.shutdown()
+        feeder.shutdown()
+    k = np.arange(len(frames))
+    warm = (k >= warmup) & (k % CHUNK != 0)
+    return replace(pure, compiled_plain_handle_p50_us=percentile(plain_ns[warm] / 1e3, 50.0))
+
+
+def _profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int, warmup: int, wait_s: float,
+             top: int) -> FrameProfile:  # fmt: skip
     doc = load(SCENARIO)
     frames = request_messages(offline_inputs(doc), warmup + periods)
     cfg = ecu_config(doc)
@@ -259,4 +300,5 @@ def profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int = 10
         frames_sent_per_period=float(per["sent"][k >= warmup].mean()),
         wait_s=wait_s,
         hot_functions=_hot_functions(pstats.Stats(prof), top),
+        build=native.status()[1],
     )

@@ -2,8 +2,10 @@
 
 * ``cores``: the plant and ECU cores alone, no bus (``tools.offline.simulate`` with the
   bus quantiser);
-* ``inprocess``: both node shells in one thread over python-can's virtual bus
+* ``inprocess``: both node shells in one thread over the in-process link
   (``tools.inprocess.run_lockstep``): the target's "one process";
+* ``inprocess_pure``: the same in a fresh process with ``ABS_BENCH_PURE=1``, the plain
+  Python sources without the mypyc build (``dbc/native.py``), beside it in the same run;
 * ``remote`` / ``socketcan``: ``abs-bench run --mode lockstep`` with the two nodes as
   processes (``tools.bench_run.run_bench``). Its speed is taken from its capture, first
   WheelSpeed to last BrakeCmd, so the processes' start and the result files are not in it;
@@ -11,16 +13,25 @@
   ``run_bench`` waits (inside the TCG guest), the same two node commands run under
   ``nodes.run_pair`` instead, and the row says so.
 
-The real-time factor is simulated time over wall time (periods x 1 ms / wall).
+The real-time factor is simulated time over wall time (periods x 1 ms / wall). The
+in-process rows run ``repeats`` times and report the fastest (``wall_s``, as ``timeit``
+does: the runs differ only by what else the machine did meanwhile) with the median
+beside it (``median_wall_s``).
 """
 
 from __future__ import annotations
 
+import json
+import os
+import statistics
+import subprocess
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from dbc import native
 from scenarios.common import read_run
 from scenarios.reader import Document
 from tools.bench_run import run_bench
@@ -44,6 +55,8 @@ class Lockstep:
     realtime_factor: float
     total_wall_s: float | None = None  # processes: the whole run, start and results included
     note: str = ""
+    median_wall_s: float | None = None  # in process: the median of the repeats
+    native: str = ""  # the mypyc build's status in the process that ran it
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -54,19 +67,40 @@ class Lockstep:
         return cls(transport, what, periods, wall_s, rate, rate * period_s, **kw)
 
 
-def cores(doc: Document) -> Lockstep:
-    t0 = time.perf_counter()
-    run = simulate(doc, quantiser=bus_quantiser())
-    wall = time.perf_counter() - t0
-    return Lockstep.of("cores", "plant + ECU cores, no bus (tools.offline.simulate)", len(run.columns["t_s"]), wall,
-                       run.plant_cfg.period_s)  # fmt: skip
+def cores(doc: Document, repeats: int = 5) -> Lockstep:
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run = simulate(doc, quantiser=bus_quantiser())
+        walls.append(time.perf_counter() - t0)
+    return Lockstep.of("cores", "plant + ECU cores, no bus (tools.offline.simulate)", len(run.columns["t_s"]),
+                       min(walls), run.plant_cfg.period_s, median_wall_s=statistics.median(walls),
+                       native=native.status()[1])  # fmt: skip
 
 
-def inprocess(doc: Document) -> Lockstep:
-    r = run_lockstep(doc)
+def inprocess(doc: Document, repeats: int = 5, transport: str = "inprocess") -> Lockstep:
+    walls = []
+    for _ in range(repeats):
+        r = run_lockstep(doc)
+        walls.append(r.wall_s)
     note = "" if r.plant.counters.lost == 0 else f"{r.plant.counters.lost} commands lost"
-    return Lockstep.of("inprocess", "both node shells, one thread, python-can virtual bus (tools.inprocess)",
-                       r.periods, r.wall_s, r.plant.cfg.period_s, note=note)  # fmt: skip
+    how = "mypyc build" if native.compiled() else "plain Python"
+    return Lockstep.of(transport, f"both node shells, one thread, in-process link (tools.inprocess), {how}",
+                       r.periods, min(walls), r.plant.cfg.period_s, note=note, median_wall_s=statistics.median(walls),
+                       native=native.status()[1])  # fmt: skip
+
+
+def inprocess_pure(doc: Document, repeats: int = 5) -> Lockstep:
+    """``inprocess`` in a fresh interpreter with the mypyc build off (``ABS_BENCH_PURE=1``)."""
+    code = ("import json, sys; from scenarios.reader import load; from tools.benchmark.lockstep import inprocess; "
+            f"print(json.dumps(inprocess(load(sys.argv[1]), {repeats}, 'inprocess_pure').to_dict()))")  # fmt: skip
+    env = {**os.environ, native.PURE_ENV: "1"}
+    done = subprocess.run([sys.executable, "-c", code, str(doc.path)], capture_output=True, text=True, env=env,
+                          timeout=600, check=False)  # fmt: skip
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"the plain-Python lockstep run failed: {last}")
+    return Lockstep(**json.loads(done.stdout.strip().splitlines()[-1]))
 
 
 def processes(doc: Document, transport: Transport, out: Path) -> Lockstep:

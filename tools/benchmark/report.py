@@ -48,6 +48,7 @@ def headline(doc: dict[str, Any]) -> dict[str, Any]:
         "ecu_step_us": _get(doc, "step_cost", "sliding", "cpu_mean_us"),  # the default feedback, CPU time
         "ecu_step_us_by_feedback": {k: v["cpu_mean_us"] for k, v in (doc.get("step_cost") or {}).items() if v},
         "lockstep_realtime_factor": _get(doc, "lockstep", "inprocess", "realtime_factor"),
+        "lockstep_realtime_factor_pure": _get(doc, "lockstep", "inprocess_pure", "realtime_factor"),
         "plant_jitter_p99_us": _get(doc, "jitter", "plant", "cycle", "jitter_p99_us"),
         "cangen_jitter_p99_us": _get(doc, "jitter", "cangen", "cycle", "jitter_p99_us"),
     }
@@ -109,7 +110,8 @@ def table(doc: dict[str, Any]) -> str:
         "",
         f"machine: {m['cpu_model']}, {m['cores']} cores, {m['python']}, {m['kernel']}, "
         f"{'inside the QEMU guest' if m['inside_guest'] else 'on the host'}; load average "
-        f"{m.get('load_average_1_5_15')} at start, {m.get('load_average_at_end')} at the end",
+        f"{m.get('load_average_1_5_15')} at start, {m.get('load_average_at_end')} at the end; "
+        f"native build: {m.get('native_build', 'unknown')}",
         f"driver: {doc['driver']}; {doc['frames']} periods per peer in {doc['sizes']['rounds']} round(s) "
         f"(floor, naive, ECU in turn), each round after {doc['warmup']} warm-up periods; sniffer: {doc['sniffer']}",
         "",
@@ -140,15 +142,20 @@ def table(doc: dict[str, Any]) -> str:
 
     secs = (doc.get("sizes") or {}).get("lockstep_seconds")
     span = f", first {secs:g} s" if secs else ""
-    lines += ["", f"| lockstep (paper-fig5{span}) | periods | steps/s | x real time | loop wall [s] | whole run [s] |",
-              "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
-    for key in ("cores", "inprocess", "remote", "socketcan"):
+    lines += ["", f"| lockstep (paper-fig5{span}) | periods | steps/s | x real time | loop wall [s] | median wall [s] "
+                  "| whole run [s] |", "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for key in ("cores", "inprocess", "inprocess_pure", "remote", "socketcan"):
         r = _get(doc, "lockstep", key)
         if r is None:
-            lines.append(f"| {key} | - | - | - | - | {_why(doc, 'lockstep:' + key)} |")
+            lines.append(f"| {key} | - | - | - | - | - | {_why(doc, 'lockstep:' + key)} |")
             continue
         lines.append(f"| {key}: {r['what']} | {r['periods']} | {_fmt(r['steps_per_s'])} | "
-                     f"{_fmt(r['realtime_factor'], '.1f')} | {_fmt(r['wall_s'], '.3f')} | {_fmt(r['total_wall_s'], '.1f')} |")  # fmt: skip
+                     f"{_fmt(r['realtime_factor'], '.1f')} | {_fmt(r['wall_s'], '.3f')} | "
+                     f"{_fmt(r.get('median_wall_s'), '.3f')} | {_fmt(r['total_wall_s'], '.1f')} |")  # fmt: skip
+    native_x = _ratio(_get(doc, "lockstep", "inprocess", "realtime_factor"),
+                      _get(doc, "lockstep", "inprocess_pure", "realtime_factor"))  # fmt: skip
+    if native_x is not None:
+        lines.append(f"\nin process, mypyc build / plain Python, this run: {native_x:.2f}x")
 
     lines += ["", "| EcuCore.step [us] | scenario | calls | CPU mean | wall mean | p50 | p99 | max |",
               "|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
@@ -171,6 +178,10 @@ def table(doc: dict[str, Any]) -> str:
                   f"{p['handle_p99_us']:.1f}, plain {p['plain_handle_p50_us']:.1f} / {p['plain_handle_p99_us']:.1f}; "
                   f"after {p['wait_s'] * 1e3:g} ms idle, p50: instrumented {p['after_wait_handle_p50_us']:.1f}, "
                   f"plain {p['plain_after_wait_handle_p50_us']:.1f}"]  # fmt: skip
+        if p.get("build"):
+            lines += ["", f"(measured on: {p['build']}"
+                      + (f"; the same node in the mypyc build, plain handle p50 {p['compiled_plain_handle_p50_us']:.1f}"
+                         if p.get("compiled_plain_handle_p50_us") is not None else "") + ")"]  # fmt: skip
         if p.get("hot_functions"):
             lines += ["", "| cProfile: function (plain node) | calls | own share | cumulative share |", "|---|---:|---:|---:|"]
             lines += [f"| {f['function']} | {f['calls']} | {f['own_share']:.0%} | {f['cumulative_share']:.0%} |"

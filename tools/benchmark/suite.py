@@ -176,7 +176,8 @@ def _lockstep(rec: _Recorder, out: Path, sizes: Sizes) -> None:
     else:
         doc = load(with_end_time(LOCKSTEP_SCENARIO, seconds, out / "lockstep"))
     results: dict[str, Any] = {}
-    for name, fn in (("cores", lambda: lockstep.cores(doc)), ("inprocess", lambda: lockstep.inprocess(doc))):
+    for name, fn in (("cores", lambda: lockstep.cores(doc)), ("inprocess", lambda: lockstep.inprocess(doc)),
+                     ("inprocess_pure", lambda: lockstep.inprocess_pure(doc))):  # fmt: skip
         r = rec.run(f"lockstep:{name}", fn)
         results[name] = r.to_dict() if r else None
     slow = _slow_start(rec)
