@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, NamedTuple
+from typing import Any
 
 from .observer import Estimate, Observer
 from .sliding_controller import ControllerState, SlidingController
@@ -49,31 +49,69 @@ class EcuParams:
     min_active_speed_mps: float = 1.0
 
 
-class EcuInput(NamedTuple):
+class EcuInput:
     """One period's measurements: wheel speed y [rad/s], whether the sensor vouches for it,
     the driver's brake demand [N m], the reference ground speed [m/s] (state feedback only),
     whether the shell has put the ECU in fallback, whether the sample passed the shell's
     plausibility check (if not, the observer predicts and control goes on), and the
     period's time t_k [s] from the frames' sequence (None: k * T)."""
 
+    __slots__ = ("omega_w_radps", "sensor_ok", "brake_demand_nm", "v_ref_mps", "fallback", "plausible", "t_s")
+
     omega_w_radps: float
     sensor_ok: bool
     brake_demand_nm: float
-    v_ref_mps: float | None = None
-    fallback: bool = False
-    plausible: bool = True
-    t_s: float | None = None
+    v_ref_mps: float | None
+    fallback: bool
+    plausible: bool
+    t_s: float | None
+
+    def __init__(
+        self,
+        omega_w_radps: float,
+        sensor_ok: bool,
+        brake_demand_nm: float,
+        v_ref_mps: float | None = None,
+        fallback: bool = False,
+        plausible: bool = True,
+        t_s: float | None = None,
+    ) -> None:
+        self.omega_w_radps = omega_w_radps
+        self.sensor_ok = sensor_ok
+        self.brake_demand_nm = brake_demand_nm
+        self.v_ref_mps = v_ref_mps
+        self.fallback = fallback
+        self.plausible = plausible
+        self.t_s = t_s
 
 
-class EcuState(NamedTuple):
+class EcuState:
+    __slots__ = ("k", "controller", "observer", "applied_nm", "estimate")
+
     k: int  # periods handled; t = k * period
     controller: ControllerState
     observer: Any
     applied_nm: float  # the request sent last period: the torque the observer assumes
     estimate: Estimate  # the last estimate, held while the sensor cannot be read
 
+    def __init__(
+        self,
+        k: int,
+        controller: ControllerState,
+        observer: Any,
+        applied_nm: float,
+        estimate: Estimate,
+    ) -> None:
+        self.k = k
+        self.controller = controller
+        self.observer = observer
+        self.applied_nm = applied_nm
+        self.estimate = estimate
 
-class EcuOutput(NamedTuple):
+
+class EcuOutput:
+    __slots__ = ("brake_torque_nm", "mode", "estimate", "slip_est", "slip_target", "s", "k_gain", "saturated")
+
     brake_torque_nm: float
     mode: EcuMode
     estimate: Estimate
@@ -82,6 +120,26 @@ class EcuOutput(NamedTuple):
     s: float
     k_gain: float
     saturated: bool
+
+    def __init__(
+        self,
+        brake_torque_nm: float,
+        mode: EcuMode,
+        estimate: Estimate,
+        slip_est: float,
+        slip_target: float,
+        s: float,
+        k_gain: float,
+        saturated: bool,
+    ) -> None:
+        self.brake_torque_nm = brake_torque_nm
+        self.mode = mode
+        self.estimate = estimate
+        self.slip_est = slip_est
+        self.slip_target = slip_target
+        self.s = s
+        self.k_gain = k_gain
+        self.saturated = saturated
 
 
 class EcuCore:
@@ -123,4 +181,4 @@ class EcuCore:
         for _ in range(periods):
             obs = self.observer.predict(obs, -st.applied_nm)
         est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
-        return st._replace(k=st.k + periods, observer=obs, estimate=est)
+        return EcuState(st.k + periods, st.controller, obs, st.applied_nm, est)

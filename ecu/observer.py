@@ -9,16 +9,22 @@ lockstep over the bus and in real time.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, TypeVar
+from typing import Protocol, TypeVar
 
 S = TypeVar("S")
 
 
-class Estimate(NamedTuple):
+class Estimate:
     """What the controller runs on: x1 = w_v and x2 = w_w [rad/s]."""
+
+    __slots__ = ("x1", "x2")
 
     x1: float
     x2: float
+
+    def __init__(self, x1: float, x2: float) -> None:
+        self.x1 = x1
+        self.x2 = x2
 
 
 class Observer(Protocol[S]):

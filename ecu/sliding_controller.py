@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 from .model import MIN_SPEED_RADPS, NominalModel, slip
 
@@ -92,17 +91,40 @@ class SlidingControllerParams:
         )
 
 
-class ControllerState(NamedTuple):
-    z: float = 0.0  # integral contribution int (k b / phi) s dt [1/s]
+class ControllerState:
+    __slots__ = ("z",)
+
+    z: float  # integral contribution int (k b / phi) s dt [1/s]
+
+    def __init__(self, z: float = 0.0) -> None:
+        self.z = z
 
 
-class ControllerOutput(NamedTuple):
+class ControllerOutput:
+    __slots__ = ("brake_torque_nm", "s", "slip", "k", "k_limited", "saturated")
+
     brake_torque_nm: float  # T_b requested, 0..limit
     s: float  # sliding variable (16)
     slip: float  # lambda from the estimates
     k: float  # switching gain used
     k_limited: bool  # the discrete limit on k was active
     saturated: bool  # the request was clipped at 0 or at the limit
+
+    def __init__(
+        self,
+        brake_torque_nm: float,
+        s: float,
+        slip: float,
+        k: float,
+        k_limited: bool,
+        saturated: bool,
+    ) -> None:
+        self.brake_torque_nm = brake_torque_nm
+        self.s = s
+        self.slip = slip
+        self.k = k
+        self.k_limited = k_limited
+        self.saturated = saturated
 
 
 class SlidingController:

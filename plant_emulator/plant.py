@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
@@ -66,9 +65,11 @@ class PlantConfig:
     h_kappa: float = 0.5  # substep bound h * |slip eigenvalue| (see dynamics.substeps)
 
 
-class PlantState(NamedTuple):
+class PlantState:
     """Everything the plant needs to go on: time, the two speeds, distance, the torque
     at the wheel, and the sensor's edge bookkeeping."""
+
+    __slots__ = ("k", "x1", "x2", "distance_m", "brake_nm", "sensor")
 
     k: int  # ECU period index; t = k * period
     x1: float  # w_v [rad/s]
@@ -77,10 +78,28 @@ class PlantState(NamedTuple):
     brake_nm: float  # applied brake torque at t_k
     sensor: wss.SensorState
 
+    def __init__(
+        self,
+        k: int,
+        x1: float,
+        x2: float,
+        distance_m: float,
+        brake_nm: float,
+        sensor: wss.SensorState,
+    ) -> None:
+        self.k = k
+        self.x1 = x1
+        self.x2 = x2
+        self.distance_m = distance_m
+        self.brake_nm = brake_nm
+        self.sensor = sensor
 
-class PeriodResult(NamedTuple):
+
+class PeriodResult:
     """What happened over one period: the mean torque applied, the road's peak, the
     substep count, and whether the request was clipped at 0 or T_max."""
+
+    __slots__ = ("brake_mean_nm", "mu_peak", "b2n_scale", "substeps", "saturated")
 
     brake_mean_nm: float
     mu_peak: float
@@ -88,15 +107,36 @@ class PeriodResult(NamedTuple):
     substeps: int
     saturated: bool
 
+    def __init__(self, brake_mean_nm: float, mu_peak: float, b2n_scale: float, substeps: int, saturated: bool) -> None:
+        self.brake_mean_nm = brake_mean_nm
+        self.mu_peak = mu_peak
+        self.b2n_scale = b2n_scale
+        self.substeps = substeps
+        self.saturated = saturated
 
-class Measurement(NamedTuple):
+
+class Measurement:
     """What the plant's sensors report at t_k: the wheel-speed sensor and the reference
     ground-speed sensor (read by the ECU only with full state feedback)."""
+
+    __slots__ = ("omega_w_radps", "status", "v_ref_mps", "brake_demand_nm")
 
     omega_w_radps: float
     status: wss.SensorStatus
     v_ref_mps: float
     brake_demand_nm: float
+
+    def __init__(
+        self,
+        omega_w_radps: float,
+        status: wss.SensorStatus,
+        v_ref_mps: float,
+        brake_demand_nm: float,
+    ) -> None:
+        self.omega_w_radps = omega_w_radps
+        self.status = status
+        self.v_ref_mps = v_ref_mps
+        self.brake_demand_nm = brake_demand_nm
 
 
 def noise_samples(seed: int, periods: int) -> np.ndarray:

@@ -56,9 +56,15 @@ class SensorState(NamedTuple):
     held_radps: float = 0.0
 
 
-class SensorReading(NamedTuple):
+class SensorReading:
+    __slots__ = ("omega_radps", "status")
+
     omega_radps: float
     status: SensorStatus
+
+    def __init__(self, omega_radps: float, status: SensorStatus) -> None:
+        self.omega_radps = omega_radps
+        self.status = status
 
 
 def start_state(sensor: WheelSpeedSensor, omega_w: float) -> SensorState:

@@ -9,10 +9,13 @@ boundary. Timing modes:
 * ``lockstep``: period k is integrated only after BrakeCmd k arrives; no answer within
   ``--cmd-timeout`` counts as a loss. It runs as fast as the bus allows and gives the
   same result on any machine (and the same trace as ``abs-bench sim``).
-* ``realtime``: period k starts at t0 + k T on the monotonic clock (sleep, then spin for
-  the last stretch); the newest BrakeCmd received by the end of the period is applied,
-  whichever period it answers. If it is not the answer to period k, the period counts as
-  late; if no command at all came during the period, as missing.
+* ``realtime``: period k's frames go out at t0 + k T on the monotonic clock (sleep, then
+  spin on the clock for the last stretch), computed ahead: BrakeCmd k is latched as soon
+  as it comes, then period k is integrated and period k + 1's frames are made while
+  waiting for t0 + (k + 1) T, so the frames' timing does not depend on how long the
+  computing takes. If the answer to k has not come by then, the newest BrakeCmd received
+  is applied, whichever period it answers, and the period counts as late; if no command
+  at all came, as missing.
 
 Without any command for ``cmd_loss_limit`` periods in a row the plant applies the
 driver's demand alone (the valves of a silent ABS open: conventional braking); a
@@ -124,30 +127,46 @@ class PlantNode:
                     return False
         return False
 
-    def _await_answer(self, seq: int, deadline: float, spin: bool) -> dbc.BrakeCmd | None:
-        """Receive until BrakeCmd ``seq`` has come or the deadline passes; frames other
-        than the answer are handled on the way (a newer or older command is kept too)."""
+    def _await_answer(self, seq: int, deadline: float, drain: bool) -> dbc.BrakeCmd | None:
+        """Receive (blocking, no polling) until BrakeCmd ``seq`` has come or the deadline
+        passes; frames other than the answer are handled on the way (a newer or older
+        command is kept too). ``drain``: at the deadline, even one already past, read what
+        is queued, so that a node running behind its clock still takes the newest command."""
+        bus = self.bus
         while not self.stop_requested:
             p = self._pending
-            if p is not None and p.seq == seq and not spin:
+            if p is not None and p.seq == seq:
                 return p
-            now = time.monotonic()
-            left = deadline - now
+            left = deadline - time.monotonic()
             if left <= 0:
                 break
-            if spin and left < SPIN_S:
-                msg = self.bus.recv(0)  # spin: poll without sleeping up to the deadline
-            else:
-                msg = self.bus.recv(left - SPIN_S if spin else left)
+            msg = bus.recv(left)
             if msg is not None:
                 self._handle(msg)
+        while drain and not self.stop_requested and (msg := bus.recv(0)) is not None:
+            self._handle(msg)
         p = self._pending
         return p if p is not None and p.seq == seq else None
 
+    def _sleep_until(self, t: float) -> None:
+        """Sleep, then spin on the clock (no syscall) for the last SPIN_S, up to monotonic ``t``."""
+        left = t - time.monotonic()
+        if left > SPIN_S:
+            time.sleep(left - SPIN_S)
+        while time.monotonic() < t:
+            pass
+
     # -- the loop -------------------------------------------------------------------------
 
+    def _message(self, frame: Any) -> can.Message:
+        return dbc.to_message(*self.codec.encode(frame))
+
     def _send(self, frame: Any) -> None:
-        self.bus.send(dbc.to_message(*self.codec.encode(frame)))
+        self.bus.send(self._message(frame))
+
+    def _transmit(self, messages: list[can.Message]) -> None:
+        for msg in messages:
+            self.bus.send(msg)
 
     def begin(self) -> None:
         """Before the first period: the initial state and the clock's origin."""
@@ -159,6 +178,12 @@ class PlantNode:
     def send_period(self, k: int, n: int | None = None) -> int:
         """Read the sensors at t_k and send VehicleSpeedRef and WheelSpeed; returns the seq.
         ``n`` numbers the period on the bus (it runs on across the stops of a soak)."""
+        seq, messages = self.prepare_period(k, n)
+        self._transmit(messages)
+        return seq
+
+    def prepare_period(self, k: int, n: int | None = None) -> tuple[int, list[can.Message]]:
+        """Read the sensors at t_k and make period k's frames (``send_period`` without the send)."""
         self._st, meas = self.plant.measure(self._st, *self.noise[k])
         self._meas = meas
         n = k if n is None else n
@@ -167,14 +192,10 @@ class PlantNode:
         ref = dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps)
         ws = dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm)
         if self.injector is None:
-            self._send(ref)
-            self._send(ws)
-            return seq
+            return seq, [self._message(ref), self._message(ws)]
         frames = self.injector.period(k, ref, ws)
-        for msg in frames.messages:
-            self.bus.send(msg)
         self._answerable = frames.answerable
-        return seq
+        return seq, list(frames.messages)
 
     def await_command(self, k: int, seq: int) -> tuple[dbc.BrakeCmd | None, bool]:
         """The command to latch for period k, and whether it came late (see the module doc)."""
@@ -184,11 +205,11 @@ class PlantNode:
             # No answer can come to a frame the injector kept back or broke; and a silent ECU
             # (three losses in a row) is not waited for the full timeout at every period.
             wait = self.cmd_timeout_s if self._no_cmd_for < self.cmd_loss_limit else min(self.cmd_timeout_s, 0.01)
-            cmd = self._await_answer(seq, time.monotonic() + (wait if self._answerable else 0.0), spin=False)
+            cmd = self._await_answer(seq, time.monotonic() + (wait if self._answerable else 0.0), drain=False)
             c.lost += cmd is None
             return cmd, False
         deadline = self._t0 + (k + 1) * self.cfg.period_s
-        answer = self._await_answer(seq, deadline, spin=True)
+        answer = self._await_answer(seq, deadline, drain=True)
         if time.monotonic() > deadline + self.cfg.period_s:
             c.late_periods += 1  # this node fell a whole period behind its clock
         fresh = self._cmds_received > before
@@ -237,13 +258,24 @@ class PlantNode:
         self.stops = 0
         while True:
             self.begin()
+            realtime = self.mode == "realtime"
+            ahead = self.prepare_period(0, base) if realtime else (0, [])
+            self._t0 = time.monotonic()  # the clock starts with the first frames ready
             for k in range(self.n_max):
                 if self.stop_requested:
                     break
-                seq = self.send_period(k, base + k)
+                if realtime:
+                    # The frames, made during the last wait, go out right at the period's start.
+                    self._sleep_until(self._t0 + k * self.cfg.period_s)
+                    seq, messages = ahead
+                    self._transmit(messages)
+                else:
+                    seq = self.send_period(k, base + k)
                 cmd, late = self.await_command(k, seq)
                 if not self.end_period(k, seq, cmd, late):
                     break
+                if realtime and k + 1 < self.n_max:
+                    ahead = self.prepare_period(k + 1, base + k + 1)
             self.stops += 1
             base += self.counters.periods - base
             if t_end is None or self.stop_requested or time.monotonic() >= t_end:

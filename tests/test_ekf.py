@@ -261,5 +261,5 @@ def test_slip_of_estimates_is_defined_at_standstill() -> None:
     f = ekf()
     s = f.initial(0.0, 0.0)
     s, est = f.step(s, 0.0, -1000.0)
-    assert est == (0.0, 0.0)
+    assert (est.x1, est.x2) == (0.0, 0.0)
     assert math.isfinite(slip(est.x1, est.x2))

@@ -114,7 +114,9 @@ def test_sensor_noise_comes_from_the_caller():
     st = plant.initial()
     _, a = plant.measure(st, 1.0)
     _, b = plant.measure(st, 1.0)
-    assert a == b and a.omega_w_radps == pytest.approx(25 / 0.3 + 0.1)
+    fields = ("omega_w_radps", "status", "v_ref_mps", "brake_demand_nm")
+    assert [getattr(a, f) for f in fields] == [getattr(b, f) for f in fields]
+    assert a.omega_w_radps == pytest.approx(25 / 0.3 + 0.1)
 
 
 def test_road_profile_by_time_and_distance():

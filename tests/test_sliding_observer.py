@@ -294,9 +294,9 @@ def test_below_min_speed_it_follows_the_wheel() -> None:
     ob = smo()
     s = ob.initial(0.5, 0.8)
     s, est = ob.step(s, 0.3, -1000.0)
-    assert est == (0.8, 0.3)
+    assert (est.x1, est.x2) == (0.8, 0.3)
     s, est = ob.step(s, 0.0, -1000.0)
-    assert est == (0.8, 0.0)
+    assert (est.x1, est.x2) == (0.8, 0.0)
 
 
 def test_one_correction_moves_the_slip_estimate_at_most_max_slip_step() -> None:
