@@ -27,13 +27,15 @@ from typing import Any
 import can
 
 import dbc
+from dbc.codec import to_message  # the compiled function itself: a direct call in the mypyc build
 
 from .config import EcuConfig
-from .core import EcuInput, EcuMode, EcuState
+from .core import EcuInput, EcuMode, EcuOutput, EcuState
 from .diagnostics import FaultMemory, Plausibility
 from .observer import internals
 
 STATUS_EVERY = 10  # EcuStatus and EcuDiag every 10 periods (10 ms at 1 ms)
+REF_SLOTS = 16  # VehicleSpeedRef frames kept, by seq
 _BUS_MODE = {m: dbc.EcuMode(int(m)) for m in EcuMode}  # the core's modes as the DBC's (no enum call per frame)
 
 RECORD_COLUMNS = (
@@ -65,7 +67,8 @@ class EcuNode:
         # the wall clock: a slow bus is no fault, so the wall-clock timeout is off.
         self.lockstep = False
         self.state: EcuState | None = None
-        self.refs: dict[int, dbc.VehicleSpeedRef] = {}
+        # The last 16 references by seq mod 16: a late WheelSpeed still finds its period's.
+        self.refs: list[dbc.VehicleSpeedRef | None] = [None] * REF_SLOTS
         self.rejections: Counter[str] = Counter()
         self.rejected_total = 0
         self.timeouts = 0
@@ -81,7 +84,7 @@ class EcuNode:
         a_max = (veh.T_max + veh.b2N.hi / veh.b3.lo * veh.mu_p_max) * veh.b3.hi
         self.plausibility = Plausibility(a_max, cfg.period_s)
         self.error_frames = 0
-        self.last_out: Any = None
+        self.last_out: EcuOutput | None = None
         self.handled = 0
         self.tx_counter = 0  # BrakeCmd's own alive counter (E2E P2: one step per frame sent)
         self.recorder: dbc.RowRecorder | None = None
@@ -91,7 +94,8 @@ class EcuNode:
     # -- frames -----------------------------------------------------------------------------
 
     def _send(self, frame: Any) -> None:
-        self.bus.send(dbc.to_message(*self.codec.encode(frame)))
+        frame_id, data = self.codec.encode(frame)
+        self.bus.send(to_message(frame_id, data))
 
     def _t(self, seq: int) -> float:
         """The period's time from its sequence number, unwrapped across 65535 -> 0 (a
@@ -129,7 +133,9 @@ class EcuNode:
 
     def _on_wheel_speed(self, ws: dbc.WheelSpeed, t_rx: float) -> None:
         cfg = self.cfg
-        ref = self.refs.get(ws.seq)
+        ref = self.refs[ws.seq % REF_SLOTS]
+        if ref is not None and ref.seq != ws.seq:
+            ref = None  # that slot holds another period's reference
         prev_abs = self._seq_abs if self._seq_last_raw is not None else None
         t = self._t(ws.seq)
         self._t_last = t
@@ -146,7 +152,8 @@ class EcuNode:
             self.plausibility.reset()
             verdict = "ok"
         else:
-            braking = self.last_out is not None and self.last_out.brake_torque_nm > 0.0
+            last = self.last_out
+            braking = last is not None and last.brake_torque_nm > 0.0
             verdict = self.plausibility.check(y, 1 + max(gap, 0), braking)
         if verdict == "spike":
             self.memory.report("SENSOR_IMPLAUSIBLE", t)
@@ -166,7 +173,7 @@ class EcuNode:
             self.state = cfg.initial_state(y)
         elif gap > 0:
             self.state = self.core.skip(self.state, min(gap, 1000))
-        v_ref = ref.vehicle_speed_ref_meas if ref else None
+        v_ref = ref.vehicle_speed_ref_meas if ref is not None else None
         # State feedback without this period's reference speed cannot control: fallback.
         blind = v_ref is None and cfg.feedback == "state"
         inp = EcuInput(y, sensor_ok, ws.brake_demand, v_ref, self.fallback or blind, verdict == "ok", t)
@@ -177,11 +184,12 @@ class EcuNode:
         if self._seq_abs % STATUS_EVERY == 0:
             self._send_status(out.mode)
         self.handled += 1
+        p11, p12, p22, mu_p = internals(self.state.observer)
+        est = out.estimate
         (self.recorder.append if self.recorder is not None else self.rows.append)((
-            float(ws.seq), t, y, inp.v_ref_mps if inp.v_ref_mps is not None else math.nan,
-            ws.brake_demand, out.brake_torque_nm, out.slip_target, out.s, out.slip_est, out.estimate.x1 * self.r_w,
-            out.estimate.x1, out.k_gain, float(out.saturated), float(out.mode), out.estimate.x2,
-            *internals(self.state.observer),
+            float(ws.seq), t, y, v_ref if v_ref is not None else math.nan,
+            ws.brake_demand, out.brake_torque_nm, out.slip_target, out.s, out.slip_est, est.x1 * self.r_w,
+            est.x1, out.k_gain, float(out.saturated), float(out.mode), est.x2, p11, p12, p22, mu_p,
             (time.perf_counter() - t_rx) * 1e6,
         ))  # fmt: skip
 
@@ -189,11 +197,11 @@ class EcuNode:
         out = self.last_out
         if out is not None:
             self._send(dbc.EcuStatus(out.estimate.x1 * self.r_w, out.slip_est, out.slip_target, out.s,
-                                     dbc.EcuMode(int(mode)), dbc.FaultFlag(self.fault_flags), self.rejected_total & 0xFF))  # fmt: skip
-        r = self.rejections
-        self._send(dbc.EcuDiag(r["UNKNOWN_ID"] & 0xFF, r["WRONG_DLC"] & 0xFF, r["BAD_CRC"] & 0xFF,
-                               r["REPEATED_COUNTER"] & 0xFF, r["SKIPPED_COUNTER"] & 0xFF, r["OUT_OF_RANGE"] & 0xFF,
-                               self.timeouts & 0xFF, 0))  # fmt: skip
+                                     _BUS_MODE[mode], self.fault_flags, self.rejected_total & 0xFF))  # fmt: skip
+        n = self.rejections.get  # .get: Counter's own [] for a missing key runs Python code
+        self._send(dbc.EcuDiag(n("UNKNOWN_ID", 0) & 0xFF, n("WRONG_DLC", 0) & 0xFF, n("BAD_CRC", 0) & 0xFF,
+                               n("REPEATED_COUNTER", 0) & 0xFF, n("SKIPPED_COUNTER", 0) & 0xFF,
+                               n("OUT_OF_RANGE", 0) & 0xFF, self.timeouts & 0xFF, 0))  # fmt: skip
 
     def handle(self, msg: can.Message) -> None:
         """One received frame (the per-frame path)."""
@@ -208,9 +216,7 @@ class EcuNode:
         if isinstance(r, dbc.WheelSpeed):
             self._on_wheel_speed(r, t_rx)
         elif isinstance(r, dbc.VehicleSpeedRef):
-            self.refs[r.seq] = r  # by seq: a late WheelSpeed still finds its period's reference
-            if len(self.refs) > 16:
-                del self.refs[next(iter(self.refs))]
+            self.refs[r.seq % REF_SLOTS] = r
         elif isinstance(r, dbc.Rejected):
             self._reject(r)
         elif isinstance(r, dbc.BenchControl):

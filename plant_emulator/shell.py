@@ -28,11 +28,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import can
 
 import dbc
+from dbc.codec import to_message  # the compiled function itself: a direct call in the mypyc build
 from scenarios.faults import Fault
 
 from .faults import FaultInjector
@@ -42,6 +43,13 @@ from .sensor import SensorStatus
 TRUTH_EVERY = 10  # PlantTruth every 10 periods (10 ms at 1 ms)
 SOAK_PAUSE_PERIODS = 30  # silence between the stops of a soak: longer than the ECU's timeout
 SPIN_S = 200e-6  # the last 200 us before a deadline are spun, not slept (sleep overshoots)
+
+# Enum members looked up once: an Enum class attribute costs ~100 ns, per frame.
+_WS_OK: Final = dbc.SensorStatus.OK
+_WS_DROPOUT: Final = dbc.SensorStatus.DROPOUT
+_REF_OK: Final = dbc.RefSensorStatus.OK
+_ECU_FALLBACK: Final = dbc.EcuMode.FALLBACK
+_SENSOR_OK: Final = SensorStatus.OK
 
 RECORD_COLUMNS = (
     "seq", "t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "mu", "mu_peak_road", "distance_m",
@@ -159,7 +167,8 @@ class PlantNode:
     # -- the loop -------------------------------------------------------------------------
 
     def _message(self, frame: Any) -> can.Message:
-        return dbc.to_message(*self.codec.encode(frame))
+        frame_id, data = self.codec.encode(frame)
+        return to_message(frame_id, data)
 
     def _send(self, frame: Any) -> None:
         self.bus.send(self._message(frame))
@@ -188,8 +197,8 @@ class PlantNode:
         self._meas = meas
         n = k if n is None else n
         seq, ctr = n & 0xFFFF, n & 0xF
-        status = dbc.SensorStatus.OK if meas.status == SensorStatus.OK else dbc.SensorStatus.DROPOUT
-        ref = dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, meas.v_ref_mps)
+        status = _WS_OK if meas.status is _SENSOR_OK else _WS_DROPOUT
+        ref = dbc.VehicleSpeedRef(ctr, _REF_OK, seq, meas.v_ref_mps)
         ws = dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm)
         if self.injector is None:
             return seq, [self._message(ref), self._message(ws)]
@@ -223,7 +232,7 @@ class PlantNode:
         plant, c, meas, st = self.plant, self.counters, self._meas, self._st
         received = cmd is not None
         self._no_cmd_for = 0 if received else self._no_cmd_for + 1
-        if self._no_cmd_for >= self.cmd_loss_limit or (cmd is not None and cmd.ecu_mode is dbc.EcuMode.FALLBACK):
+        if self._no_cmd_for >= self.cmd_loss_limit or (cmd is not None and cmd.ecu_mode is _ECU_FALLBACK):
             self._request = meas.brake_demand_nm  # conventional braking: the driver's demand alone
             c.fallback_periods += 1
         elif cmd is not None:

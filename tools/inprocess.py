@@ -65,6 +65,7 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
     run = read_run(doc)
     faults = read_faults(doc, run.period_s) + tuple(faults)
     plant_bus, ecu_bus = link(2, "inprocess")
+    collecting = gc.isenabled()
     try:
         plant = PlantNode(plant_config(doc), plant_bus, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps,
                           mode="lockstep", seed=seed, faults=faults)  # fmt: skip
@@ -78,9 +79,10 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
         kills = [f for f in faults if f.kind == "ecu_kill"]
         plant_kill = min((f.start_s for f in faults if f.kind == "plant_kill"), default=None)
         n = plant.n_max if max_periods is None else min(plant.n_max, max_periods)
-        # The configuration, codec tables and imports are long-lived: out of the collector's
-        # sight, its passes over the young objects of each period stay short.
-        gc.freeze()
+        # A period makes no reference cycles, only short-lived records and the growing row
+        # lists, which the cyclic collector would walk again and again (about a tenth of the
+        # loop's time here); reference counting frees everything else as it goes.
+        gc.disable()
         t0 = time.perf_counter()
         plant.begin()
         k = 0
@@ -108,10 +110,11 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
             if not plant.end_period(k, seq, cmd, False):
                 break
         wall = time.perf_counter() - t0
-        gc.unfreeze()
         if ecu is not None:
             merge_fault_memory(memory, ecu.memory.as_dict())
         return InProcessRun(plant, ecu, plant.counters.periods, wall, restarts, memory, ecu_rows)
     finally:
+        if collecting:
+            gc.enable()
         plant_bus.shutdown()
         ecu_bus.shutdown()
