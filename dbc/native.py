@@ -31,7 +31,7 @@ PURE_ENV = "ABS_BENCH_PURE"
 # period (the codec and E2E checks, both nodes' shells, the plant core, the ECU's
 # controller, observers and diagnostics, the in-process link).
 MODULES = (
-    "dbc/codec.py", "dbc/e2e.py",
+    "dbc/codec.py", "dbc/e2e.py", "dbc/rawcan.py",
     "ecu/core.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/model.py", "ecu/observer.py", "ecu/shell.py",
     "ecu/sliding_controller.py", "ecu/sliding_observer.py",
     "plant_emulator/actuator.py", "plant_emulator/dynamics.py", "plant_emulator/plant.py", "plant_emulator/shell.py",

@@ -27,7 +27,7 @@ from typing import Any
 import can
 
 import dbc
-from dbc.codec import to_message  # the compiled function itself: a direct call in the mypyc build
+from dbc.rawcan import ERROR, EXTENDED, REMOTE, FrameIO, Received, flags_of
 
 from .config import EcuConfig
 from .core import EcuInput, EcuMode, EcuOutput, EcuState
@@ -57,6 +57,7 @@ class EcuNode:
 
     def __init__(self, cfg: EcuConfig, bus: can.BusABC, *, exit_on_stop: bool = True) -> None:
         self.cfg, self.bus = cfg, bus
+        self.io = FrameIO(bus)  # on socketcan, the bus's raw socket (dbc/rawcan.py)
         self.core = cfg.core
         self.r_w = cfg.core.p.r_w
         self.codec = dbc.get_codec()
@@ -95,7 +96,7 @@ class EcuNode:
 
     def _send(self, frame: Any) -> None:
         frame_id, data = self.codec.encode(frame)
-        self.bus.send(to_message(frame_id, data))
+        self.io.send(frame_id, data)
 
     def _t(self, seq: int) -> float:
         """The period's time from its sequence number, unwrapped across 65535 -> 0 (a
@@ -204,13 +205,19 @@ class EcuNode:
                                n("OUT_OF_RANGE", 0) & 0xFF, self.timeouts & 0xFF, 0))  # fmt: skip
 
     def handle(self, msg: can.Message) -> None:
-        """One received frame (the per-frame path)."""
+        """One received python-can message."""
+        self.handle_frame(msg.arbitration_id, msg.data, flags_of(msg))
+
+    def handle_frame(self, arbitration_id: int, data: bytes | bytearray, flags: int) -> None:
+        """One received frame (the per-frame path); ``flags`` as ``dbc.rawcan.Received``'s."""
         t_rx = time.perf_counter()
-        if msg.is_error_frame:
+        if flags & ERROR:
             self.error_frames += 1
             self.memory.report("ERROR_FRAME", self._t_last)
             return
-        r = self.rx.receive_message(msg)
+        if flags & REMOTE:
+            return
+        r = self.rx.receive(arbitration_id, data, bool(flags & EXTENDED))
         if r is None:
             return
         if isinstance(r, dbc.WheelSpeed):
@@ -232,16 +239,17 @@ class EcuNode:
     def run(self, max_idle_s: float | None = None) -> None:
         """Handle frames until STOP, a signal, or ``max_idle_s`` without any frame."""
         idle_since = time.monotonic()
+        io = self.io
         while not self.stop_requested:
-            msg = self.bus.recv(self.timeout_s)
-            if msg is None:
+            f: Received | None = io.recv(self.timeout_s)
+            if f is None:
                 if not self.fallback and not self.lockstep:
                     self._on_timeout()
                 if max_idle_s is not None and time.monotonic() - idle_since > max_idle_s:
                     break
                 continue
             idle_since = time.monotonic()
-            self.handle(msg)
+            self.handle_frame(f.arbitration_id, f.data, f.flags)
 
     def record_to(self, path: Path) -> None:
         """Append what the ECU computes each period to ``path`` (its measurement log, as a

@@ -33,7 +33,7 @@ from typing import Any, Final
 import can
 
 import dbc
-from dbc.codec import to_message  # the compiled function itself: a direct call in the mypyc build
+from dbc.rawcan import ERROR, EXTENDED, REMOTE, FrameIO, Received, flags_of
 from scenarios.faults import Fault
 
 from .faults import FaultInjector
@@ -50,6 +50,8 @@ _WS_DROPOUT: Final = dbc.SensorStatus.DROPOUT
 _REF_OK: Final = dbc.RefSensorStatus.OK
 _ECU_FALLBACK: Final = dbc.EcuMode.FALLBACK
 _SENSOR_OK: Final = SensorStatus.OK
+
+Outgoing = tuple[int, bytes] | can.Message  # (ID, payload) from the codec, or the injector's message
 
 RECORD_COLUMNS = (
     "seq", "t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "mu", "mu_peak_road", "distance_m",
@@ -80,6 +82,7 @@ class PlantNode:
                  mode: str = "lockstep", seed: int = 0, cmd_timeout_s: float = 1.0,
                  cmd_loss_limit: int = 3, faults: tuple[Fault, ...] = ()) -> None:  # fmt: skip
         self.cfg, self.bus, self.mode = cfg, bus, mode
+        self.io = FrameIO(bus)  # on socketcan, the bus's raw socket (dbc/rawcan.py)
         self.plant = Plant(cfg)
         self.n_max = int(round(end_time_s / cfg.period_s))
         self.stop_speed = stop_speed_mps
@@ -101,7 +104,12 @@ class PlantNode:
     # -- receive path ---------------------------------------------------------------------
 
     def _handle(self, msg: can.Message) -> None:
-        r = self.rx.receive_message(msg)
+        self._handle_frame(Received(msg.arbitration_id, msg.data, flags_of(msg)))
+
+    def _handle_frame(self, f: Received) -> None:
+        if f.flags & (ERROR | REMOTE):
+            return
+        r = self.rx.receive(f.arbitration_id, f.data, bool(f.flags & EXTENDED))
         if r is None:
             return
         if isinstance(r, dbc.Rejected):
@@ -124,10 +132,10 @@ class PlantNode:
             left = deadline - time.monotonic()
             if left <= 0:
                 return False
-            msg = self.bus.recv(min(left, 0.1))
-            if msg is None:
+            f = self.io.recv(min(left, 0.1))
+            if f is None or f.flags & (ERROR | REMOTE):
                 continue
-            r = self.rx.receive_message(msg)
+            r = self.rx.receive(f.arbitration_id, f.data, bool(f.flags & EXTENDED))
             if isinstance(r, dbc.BenchControl):
                 if r.bench_command is dbc.BenchCommand.START:
                     return True
@@ -140,7 +148,7 @@ class PlantNode:
         passes; frames other than the answer are handled on the way (a newer or older
         command is kept too). ``drain``: at the deadline, even one already past, read what
         is queued, so that a node running behind its clock still takes the newest command."""
-        bus = self.bus
+        io = self.io
         while not self.stop_requested:
             p = self._pending
             if p is not None and p.seq == seq:
@@ -148,11 +156,11 @@ class PlantNode:
             left = deadline - time.monotonic()
             if left <= 0:
                 break
-            msg = bus.recv(left)
-            if msg is not None:
-                self._handle(msg)
-        while drain and not self.stop_requested and (msg := bus.recv(0)) is not None:
-            self._handle(msg)
+            f = io.recv(left)
+            if f is not None:
+                self._handle_frame(f)
+        while drain and not self.stop_requested and (f := io.recv(0.0)) is not None:
+            self._handle_frame(f)
         p = self._pending
         return p if p is not None and p.seq == seq else None
 
@@ -166,16 +174,17 @@ class PlantNode:
 
     # -- the loop -------------------------------------------------------------------------
 
-    def _message(self, frame: Any) -> can.Message:
-        frame_id, data = self.codec.encode(frame)
-        return to_message(frame_id, data)
-
     def _send(self, frame: Any) -> None:
-        self.bus.send(self._message(frame))
+        frame_id, data = self.codec.encode(frame)
+        self.io.send(frame_id, data)
 
-    def _transmit(self, messages: list[can.Message]) -> None:
-        for msg in messages:
-            self.bus.send(msg)
+    def _transmit(self, frames: list[Outgoing]) -> None:
+        io = self.io
+        for f in frames:
+            if isinstance(f, can.Message):
+                io.send_message(f)  # the fault injector's frames, error frames too
+            else:
+                io.send(f[0], f[1])
 
     def begin(self) -> None:
         """Before the first period: the initial state and the clock's origin."""
@@ -187,11 +196,11 @@ class PlantNode:
     def send_period(self, k: int, n: int | None = None) -> int:
         """Read the sensors at t_k and send VehicleSpeedRef and WheelSpeed; returns the seq.
         ``n`` numbers the period on the bus (it runs on across the stops of a soak)."""
-        seq, messages = self.prepare_period(k, n)
-        self._transmit(messages)
+        seq, frames = self.prepare_period(k, n)
+        self._transmit(frames)
         return seq
 
-    def prepare_period(self, k: int, n: int | None = None) -> tuple[int, list[can.Message]]:
+    def prepare_period(self, k: int, n: int | None = None) -> tuple[int, list[Outgoing]]:
         """Read the sensors at t_k and make period k's frames (``send_period`` without the send)."""
         self._st, meas = self.plant.measure(self._st, *self.noise[k])
         self._meas = meas
@@ -201,7 +210,8 @@ class PlantNode:
         ref = dbc.VehicleSpeedRef(ctr, _REF_OK, seq, meas.v_ref_mps)
         ws = dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm)
         if self.injector is None:
-            return seq, [self._message(ref), self._message(ws)]
+            codec = self.codec
+            return seq, [codec.encode(ref), codec.encode(ws)]
         frames = self.injector.period(k, ref, ws)
         self._answerable = frames.answerable
         return seq, list(frames.messages)
@@ -268,7 +278,7 @@ class PlantNode:
         while True:
             self.begin()
             realtime = self.mode == "realtime"
-            ahead = self.prepare_period(0, base) if realtime else (0, [])
+            ahead: tuple[int, list[Outgoing]] = self.prepare_period(0, base) if realtime else (0, [])
             self._t0 = time.monotonic()  # the clock starts with the first frames ready
             for k in range(self.n_max):
                 if self.stop_requested:
@@ -276,8 +286,8 @@ class PlantNode:
                 if realtime:
                     # The frames, made during the last wait, go out right at the period's start.
                     self._sleep_until(self._t0 + k * self.cfg.period_s)
-                    seq, messages = ahead
-                    self._transmit(messages)
+                    seq, frames = ahead
+                    self._transmit(frames)
                 else:
                     seq = self.send_period(k, base + k)
                 cmd, late = self.await_command(k, seq)
@@ -291,9 +301,9 @@ class PlantNode:
                 return self.counters
             pause_until = time.monotonic() + SOAK_PAUSE_PERIODS * self.cfg.period_s
             while time.monotonic() < pause_until and not self.stop_requested:
-                msg = self.bus.recv(max(0.0, pause_until - time.monotonic()))
-                if msg is not None:
-                    self._handle(msg)
+                f = self.io.recv(max(0.0, pause_until - time.monotonic()))
+                if f is not None:
+                    self._handle_frame(f)
 
     def record_to(self, path: Path) -> None:
         """Append the ground truth of every period to ``path`` as it is computed."""

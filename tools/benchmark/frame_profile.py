@@ -6,12 +6,14 @@ WheelSpeed), a chunk at a time, and waits for them to arrive before the ECU read
 ``recv`` is the cost of taking a frame that is already there, not of waiting for it. Each
 section is timed with ``perf_counter_ns`` around the call that does it:
 
-* ``recv``: ``bus.recv`` (the transport's receive and python-can's ``Message``);
-* ``decode``: ``Receiver.receive_message`` (DLC, E2E CRC and counter, unpack, ranges);
+* ``recv``: the node's ``io.recv`` (``dbc.rawcan.FrameIO``: the raw socket on socketcan,
+  else python-can's ``bus.recv`` and its ``Message``);
+* ``decode``: ``Receiver.receive`` (DLC, E2E CRC and counter, unpack, ranges);
 * ``step``: ``EcuCore.step`` (observer + controller + modes);
 * ``encode``: ``Codec.encode`` (pack, E2E CRC) of every frame sent;
-* ``message``: ``dbc.to_message`` (building the ``can.Message``);
-* ``send``: ``bus.send``;
+* ``message``: ``dbc.to_message`` (building the ``can.Message``), or the ``struct
+  can_frame`` on the raw socket;
+* ``send``: ``bus.send``, or the raw socket's ``send``;
 * ``other``: the rest of ``handle`` (dispatch, the frame and input tuples, the period's
   record row, the status frames' bookkeeping), i.e. ``handle`` minus its timed parts.
 
@@ -54,6 +56,7 @@ import numpy as np
 
 import dbc
 from dbc import native
+from dbc.rawcan import encode_frame
 from ecu.config import ecu_config
 from ecu.shell import EcuNode
 from scenarios.reader import load
@@ -96,12 +99,18 @@ class _ProfiledEcuNode(EcuNode):
 
     def _send(self, frame: Any) -> None:
         clock = time.perf_counter_ns
+        sock = self.io.sock
         t0 = clock()
         arbitration_id, data = self.codec.encode(frame)
         t1 = clock()
-        msg = dbc.to_message(arbitration_id, data)
-        t2 = clock()
-        self.bus.send(msg)
+        if sock is not None:
+            raw = encode_frame(arbitration_id, data)
+            t2 = clock()
+            sock.send(raw)
+        else:
+            msg = dbc.to_message(arbitration_id, data)
+            t2 = clock()
+            self.bus.send(msg)
         t3 = clock()
         acc = self.acc
         acc["encode"] += t1 - t0
@@ -111,15 +120,15 @@ class _ProfiledEcuNode(EcuNode):
 
 
 class _UnderCProfile:
-    """A node whose ``handle`` calls (and nothing else) run under ``cProfile``."""
+    """A node whose ``handle_frame`` calls (and nothing else) run under ``cProfile``."""
 
     def __init__(self, node: EcuNode, prof: cProfile.Profile) -> None:
-        self.bus = node.bus
-        self._handle = node.handle
+        self.io = node.io
+        self._handle = node.handle_frame
         self._prof = prof
 
-    def handle(self, msg: can.Message) -> None:
-        self._prof.runcall(self._handle, msg)
+    def handle_frame(self, arbitration_id: int, data: bytes | bytearray, flags: int) -> None:
+        self._prof.runcall(self._handle, arbitration_id, data, flags)
 
 
 @dataclass(frozen=True)
@@ -160,10 +169,10 @@ def _feed(node: EcuNode | _UnderCProfile, feeder: can.BusABC, periods: list[tupl
           on_period: Callable[[int, int, int], None], wait_s: float) -> None:  # fmt: skip
     """Feed ``periods`` a chunk at a time, waiting ``wait_s`` for them to arrive; the node
     takes a chunk's frames back to back; ``on_period(k, recv_ns, handle_ns)`` after each."""
-    bus = node.bus
+    io = node.io
     clock = time.perf_counter_ns
     try:
-        fileno = bus.fileno()
+        fileno = io.bus.fileno()
     except NotImplementedError:  # the virtual bus: frames are queued at once
         fileno = -1
     for start in range(0, len(periods), CHUNK):
@@ -178,11 +187,11 @@ def _feed(node: EcuNode | _UnderCProfile, feeder: can.BusABC, periods: list[tupl
             recv_ns = handle_ns = 0
             for _ in range(2):
                 t0 = clock()
-                msg = bus.recv(1.0)
+                f = io.recv(1.0)
                 t1 = clock()
-                if msg is None:
+                if f is None:
                     raise RuntimeError("the profile's feeder frames did not arrive")
-                node.handle(msg)
+                node.handle_frame(f.arbitration_id, f.data, f.flags)
                 t2 = clock()
                 recv_ns += t1 - t0
                 handle_ns += t2 - t1
@@ -245,7 +254,7 @@ def _profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int, wa
     try:
         node = _ProfiledEcuNode(cfg, node_bus, exit_on_stop=False)
         node.acc = acc
-        node.rx = _Timed(node.rx, acc, receive_message="decode")  # type: ignore[assignment]
+        node.rx = _Timed(node.rx, acc, receive="decode")  # type: ignore[assignment]
         node.core = _Timed(node.core, acc, step="step")  # type: ignore[assignment]
 
         def profiled(k: int, recv_ns: int, h_ns: int) -> None:
