@@ -69,3 +69,21 @@ def test_decode_frame_reads_a_can_fd_frame_whole():
     buf = struct.pack("=IBBBB64s", 0x0B0, 12, 0, 0, 0, bytes(range(64)))
     f = decode_frame(buf)
     assert (f.arbitration_id, bytes(f.data), f.flags) == (0x0B0, bytes(range(12)), 0)
+
+
+def test_the_capture_widens_a_socket_buffer_and_leaves_other_buses_alone():
+    from tools.capture import widen_receive_buffer
+
+    class FakeSocketcan:  # only the attribute the capture uses: a python-can socketcan bus's socket
+        def __init__(self) -> None:
+            self.socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+
+    fake = FakeSocketcan()
+    try:
+        before = fake.socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        granted = widen_receive_buffer(fake, 1 << 20)  # type: ignore[arg-type]
+        assert granted is not None and granted >= before
+    finally:
+        fake.socket.close()
+    with can.Bus(interface="virtual", channel="rawcan-test-4") as bus:
+        assert widen_receive_buffer(bus) is None

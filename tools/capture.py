@@ -5,15 +5,38 @@ into ``can.Logger``; it also receives what the bench itself sends on it (BenchCo
 so the capture holds every frame of the run. ``can.Logger`` which picks the format by suffix: candump ``.log`` (default),
 ``.asc`` or ``.blf``. Stopping flushes and closes the file, so a run interrupted by
 Ctrl-C or SIGTERM still leaves a complete, readable capture.
+
+On socketcan the capture's socket gets a large receive buffer: the writer is Python and
+the nodes write to the raw socket, so in a lockstep run (or inside the slow QEMU guest)
+the capture may fall behind for a while, and a CAN_RAW socket's default buffer holds
+about 278 frames before the kernel drops the next ones.
 """
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 
 import can
 
 FORMATS = (".log", ".asc", ".blf")
+RECEIVE_BUFFER_BYTES = 16 << 20  # about 16,000 frames of backlog on vcan
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux; past net.core.rmem_max, needs CAP_NET_ADMIN
+
+
+def widen_receive_buffer(bus: can.BusABC, size: int = RECEIVE_BUFFER_BYTES) -> int | None:
+    """Ask for ``size`` bytes of receive buffer on a socketcan bus's socket (forced past
+    the system's maximum where allowed); the size granted, None for other interfaces."""
+    sock = getattr(bus, "socket", None)
+    if not isinstance(sock, socket.socket):
+        return None
+    for option in (SO_RCVBUFFORCE, socket.SO_RCVBUF):
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, size)
+            break
+        except OSError:  # no CAP_NET_ADMIN: the plain option, capped at rmem_max
+            continue
+    return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 
 class Capture:
@@ -24,6 +47,7 @@ class Capture:
             raise ValueError(f"capture format {path.suffix!r}: not one of {', '.join(FORMATS)}")
         self.path = path
         self.bus = can.Bus(**bus_kwargs, receive_own_messages=True)
+        self.receive_buffer_bytes = widen_receive_buffer(self.bus)
         self.writer = can.Logger(str(path))
         self.notifier = can.Notifier(self.bus, [self.writer], timeout=0.05)
         self._stopped = False
