@@ -61,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
         node.close_record()
         bus.shutdown()
     rej = ", ".join(f"{k} {v}" for k, v in sorted(node.rejections.items())) or "none"
-    print(f"abs-ecu: {node.handled} periods handled, rejected: {rej}, timeouts {node.timeouts}", flush=True)
+    print(f"abs-ecu: {node.handled} periods handled, rejected: {rej}, timeouts {node.timeouts}, "
+          f"{node.late_periods} late periods", flush=True)  # fmt: skip
     return status
 
 

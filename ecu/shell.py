@@ -5,7 +5,8 @@ sleep): a ``VehicleSpeedRef`` is kept for the WheelSpeed of the same period; a
 ``WheelSpeed`` runs one pure ``EcuCore.step`` and is answered at once by one
 ``BrakeCmd`` with the same sequence number; every 10th period adds ``EcuStatus`` and
 ``EcuDiag``. Frames are checked by the bus contract (DLC, E2E CRC and alive counter,
-ranges); rejected ones are counted per reason and never used.
+ranges); rejected ones are counted per reason and never used. In real time a period
+whose answer takes longer than the period (frame read to BrakeCmd sent) counts as late.
 
 Fallback (documented in the README's fault table): no valid WheelSpeed for
 ``wheel_speed_timeout_periods`` (10 ms by default; not in lockstep, where the bench's
@@ -87,6 +88,10 @@ class EcuNode:
         self.error_frames = 0
         self.last_out: EcuOutput | None = None
         self.handled = 0
+        # Real time: periods whose answer took longer than the period itself to go out
+        # (from reading the WheelSpeed to sending the BrakeCmd, and its record written).
+        self.late_periods = 0
+        self._period_us = cfg.period_s * 1e6
         self.tx_counter = 0  # BrakeCmd's own alive counter (E2E P2: one step per frame sent)
         self.recorder: dbc.RowRecorder | None = None
         self.rows: list[tuple[float, ...]] = []  # kept in memory when there is no recorder (tests)
@@ -187,11 +192,13 @@ class EcuNode:
         self.handled += 1
         p11, p12, p22, mu_p = internals(self.state.observer)
         est = out.estimate
+        handle_us = (time.perf_counter() - t_rx) * 1e6
+        if handle_us > self._period_us and not self.lockstep:
+            self.late_periods += 1
         (self.recorder.append if self.recorder is not None else self.rows.append)((
             float(ws.seq), t, y, v_ref if v_ref is not None else math.nan,
             ws.brake_demand, out.brake_torque_nm, out.slip_target, out.s, out.slip_est, est.x1 * self.r_w,
-            est.x1, out.k_gain, float(out.saturated), float(out.mode), est.x2, p11, p12, p22, mu_p,
-            (time.perf_counter() - t_rx) * 1e6,
+            est.x1, out.k_gain, float(out.saturated), float(out.mode), est.x2, p11, p12, p22, mu_p, handle_us,
         ))  # fmt: skip
 
     def _send_status(self, mode: EcuMode) -> None:
@@ -262,4 +269,5 @@ class EcuNode:
     def close_record(self) -> None:
         if self.recorder is not None:
             self.recorder.close(rejections=dict(self.rejections), timeouts=self.timeouts, handled=self.handled,
-                                error_frames=self.error_frames, fault_memory=self.memory.as_dict())
+                                late_periods=self.late_periods, error_frames=self.error_frames,
+                                fault_memory=self.memory.as_dict())  # fmt: skip

@@ -68,6 +68,23 @@ def test_ecu_answers_each_good_wheel_speed_once(ecu_and_sniffer):
     assert sum(isinstance(f, dbc.EcuStatus) for f in frames) == 3  # periods 0, 10, 20
 
 
+def test_ecu_counts_a_period_late_when_its_answer_takes_longer_than_the_period(ecu_and_sniffer):
+    node, _ = ecu_and_sniffer
+    node._period_us = 0.0  # a deadline no answer can meet: every real-time period is late
+    for k in range(5):
+        feed(node, k)
+    assert (node.handled, node.late_periods) == (5, 5)
+    node.lockstep = True  # lockstep has no deadline: nothing is late however slow
+    for k in range(5, 10):
+        feed(node, k)
+    assert (node.handled, node.late_periods) == (10, 5)
+    node._period_us = 1e9  # real time again, with a deadline every answer meets
+    node.lockstep = False
+    for k in range(10, 15):
+        feed(node, k)
+    assert (node.handled, node.late_periods) == (15, 5)
+
+
 @pytest.mark.parametrize(
     "bad,reason",
     [
