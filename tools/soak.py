@@ -78,6 +78,8 @@ def soak(doc: Document, transport: Transport, *, seconds: float, out: Path) -> d
             hub.stop()
     report = check_capture(read_capture(out / "capture.log")).to_dict()
     plant_meta = json.loads((out / "plant.json").read_text())
+    ecu_json = out / "ecu.json"
+    ecu_meta = json.loads(ecu_json.read_text()) if ecu_json.exists() else {}
     for big in ("plant.f64", "ecu.f64"):  # ten minutes of rows: the counters in the .json are what matters
         (out / big).unlink(missing_ok=True)
     growth = {k: ((v["end_kib"] - v["start_kib"]) / v["start_kib"] if v.get("start_kib") and v.get("end_kib") else None)
@@ -93,6 +95,7 @@ def soak(doc: Document, transport: Transport, *, seconds: float, out: Path) -> d
         "commands_late": plant_meta.get("late"),
         "commands_missing": plant_meta.get("lost"),
         "plant_late_periods": plant_meta.get("late_periods"),
+        "ecu_late_periods": ecu_meta.get("late_periods"),
         "rss": rss,
         "rss_growth": growth,
     }
