@@ -192,13 +192,8 @@ class Codec:
                 raise KeyError(f"{message_name} has no encodable signal {signal_name!r}")
             q = make_quantise(field)
             # numpy scalars: round() of a numpy 1.x float is not an int; float() is exact
-            made: Callable[[Any], Any] = q
-            if field.kind == "float":
-
-                def made(v: Any, q: Callable[[Any], Any] = q) -> Any:
-                    return q(float(v))
-
-            self._quantisers[(message_name, signal_name)] = fn = made
+            fn = _of_float(q) if field.kind == "float" else q
+            self._quantisers[(message_name, signal_name)] = fn
         try:
             return float(fn(value))
         except KeyError:
@@ -267,6 +262,15 @@ class Receiver:
         for t, checker in self._checkers.items():
             if frame_type is None or t is frame_type:
                 checker.reset()
+
+
+def _of_float(q: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    """``q`` taking any number as a Python float first."""
+
+    def quantise_float(v: Any) -> Any:
+        return q(float(v))
+
+    return quantise_float
 
 
 @lru_cache(maxsize=1)

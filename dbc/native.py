@@ -63,6 +63,8 @@ def stale_reason(manifest: dict) -> str | None:
     """Why a build no longer matches this interpreter and these sources, or None."""
     if manifest.get("tag") != build_tag():
         return f"built for {manifest.get('tag')}, this is {build_tag()}"
+    if set(manifest.get("sources", {})) != set(MODULES):
+        return "stale: the build holds other modules than dbc.native.MODULES (make native)"
     for rel, digest in manifest.get("sources", {}).items():
         src = ROOT / rel
         if not src.is_file() or source_digest(src) != digest:

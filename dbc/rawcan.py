@@ -56,6 +56,11 @@ def flags_of(msg: can.Message) -> int:
     )
 
 
+def received(msg: can.Message) -> Received:
+    """A python-can message as a node reads it."""
+    return Received(msg.arbitration_id, msg.data, flags_of(msg))
+
+
 def raw_socket(bus: can.BusABC) -> socket.socket | None:
     """The CAN_RAW socket of a python-can socketcan bus, or None: another interface, or
     filters set (python-can may apply part of them in software)."""
@@ -113,7 +118,7 @@ class FrameIO:
         sock = self.sock
         if sock is None:
             msg = self.bus.recv(timeout)
-            return None if msg is None else Received(msg.arbitration_id, msg.data, flags_of(msg))
+            return None if msg is None else received(msg)
         try:
             if timeout is None or timeout > 0.0:
                 if not select.select([sock], [], [], timeout)[0]:

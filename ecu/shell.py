@@ -1,6 +1,7 @@
 """The ECU node's I/O shell over a ``can.BusABC`` (``EcuNode``); ``ecu.node`` is its process.
 
-The node blocks in ``bus.recv`` and handles each frame as it arrives (no polling
+The node blocks in its bus's receive (``dbc.rawcan.FrameIO``: the raw socket on
+socketcan, python-can elsewhere) and handles each frame as it arrives (no polling
 sleep): a ``VehicleSpeedRef`` is kept for the WheelSpeed of the same period; a
 ``WheelSpeed`` runs one pure ``EcuCore.step`` and is answered at once by one
 ``BrakeCmd`` with the same sequence number; every 10th period adds ``EcuStatus`` and

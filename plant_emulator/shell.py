@@ -33,7 +33,7 @@ from typing import Any, Final
 import can
 
 import dbc
-from dbc.rawcan import ERROR, EXTENDED, REMOTE, FrameIO, Received, flags_of
+from dbc.rawcan import ERROR, EXTENDED, REMOTE, FrameIO, Received, received
 from scenarios.faults import Fault
 
 from .faults import FaultInjector
@@ -104,7 +104,7 @@ class PlantNode:
     # -- receive path ---------------------------------------------------------------------
 
     def _handle(self, msg: can.Message) -> None:
-        self._handle_frame(Received(msg.arbitration_id, msg.data, flags_of(msg)))
+        self._handle_frame(received(msg))
 
     def _handle_frame(self, f: Received) -> None:
         if f.flags & (ERROR | REMOTE):

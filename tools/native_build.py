@@ -1,9 +1,9 @@
 """Compile the hot modules with mypyc into build/native/ (``make native``).
 
 Run as a script (``python tools/native_build.py``), not as ``-m tools...``: importing the
-packages would load the build being replaced. The modules below are the per-frame and
-per-period path (``dbc.native.MODULES``). mypyc compiles them from the same type-annotated sources (no
-second implementation); ``dbc/native.py`` decides at import whether the build is used.
+packages would load the build being replaced. mypyc compiles the per-frame and per-period
+modules (``dbc.native.MODULES``) from the same type-annotated sources (no second
+implementation); ``dbc/native.py`` decides at import whether the build is used.
 Nothing is done while the build matches the sources (``--force`` rebuilds). Exit 1 with
 one line when the build fails: the bench still runs, as plain Python.
 """
@@ -41,8 +41,7 @@ def build(out: Path, work: Path) -> None:
 
 def main(argv: list[str]) -> int:
     manifest, _ = read_manifest()
-    if "--force" not in argv and manifest is not None and set(manifest.get("sources", {})) == set(MODULES) \
-            and stale_reason(manifest) is None:  # fmt: skip
+    if "--force" not in argv and manifest is not None and stale_reason(manifest) is None:
         print(f"native: up to date ({BUILD_DIR.relative_to(ROOT)})")
         return 0
     try:
