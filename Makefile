@@ -24,7 +24,7 @@ PYTEST_RC = rc=$$?; if [ $$rc -eq 5 ]; then echo "$@: pytest collected no tests"
 	[ "$$ABS_BENCH_REQUIRE_VCAN" = 1 ] && [ "$@" = test-vcan ] || rc=0; fi; exit $$rc
 
 # Run again with ABS_BENCH_PURE=1: the modules that make native compiles, as plain Python.
-PURE_TESTS := tests/test_native.py tests/test_nodes.py tests/test_plant.py tests/test_controller.py tests/test_codec.py tests/test_e2e.py tests/test_sliding_observer.py tests/test_ekf.py
+PURE_TESTS := tests/test_native.py tests/test_rawcan.py tests/test_nodes.py tests/test_plant.py tests/test_controller.py tests/test_codec.py tests/test_e2e.py tests/test_sliding_observer.py tests/test_ekf.py
 
 .PHONY: demo test test-fast test-vcan venv native clean
 
