@@ -36,7 +36,7 @@ MODULES = (
     "ecu/sliding_controller.py", "ecu/sliding_observer.py",
     "plant_emulator/actuator.py", "plant_emulator/dynamics.py", "plant_emulator/plant.py", "plant_emulator/shell.py",
     "plant_emulator/road.py", "plant_emulator/sensor.py", "plant_emulator/tyre.py",
-    "tools/inprocess.py", "tools/loopback.py",
+    "tools/sim/lockstep.py", "tools/sim/loopback.py",
 )  # fmt: skip
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from scenarios.reader import load, resolve
-from tools.offline import OfflineRun, bus_quantiser, simulate
+from tools.sim.offline import OfflineRun, bus_quantiser, simulate
 
 
 @lru_cache(maxsize=None)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import dbc
-from tools.trace import read_csv
+from tools.analysis.trace import read_csv
 
 CLI = [sys.executable, "-m", "tools.cli"]
 

@@ -18,11 +18,12 @@ import pytest
 
 import dbc
 from scenarios.reader import load
-from tools.benchmark import echo, report, roundtrip, step_cost, suite
+from tools.benchmark import echo, roundtrip, step_cost, suite
+from tools.benchmark import table
 from tools.benchmark.frame_profile import SECTIONS, profile
 from tools.benchmark.inputs import offline_inputs
-from tools.capture_analysis import capture_from_messages, pair_answers
-from tools.transport import Hub, Transport
+from tools.analysis.capture_log import capture_from_messages, pair_answers
+from tools.rig.transport import Hub, Transport
 
 HEADLINE = ("raw_roundtrip_p99_us", "naive_echo_p99_us", "ecu_reaction_p99_us", "ecu_step_us",
             "lockstep_realtime_factor", "lockstep_realtime_factor_pure", "plant_jitter_p99_us",
@@ -155,9 +156,9 @@ def test_targets_without_both_figures_are_not_checked():
     doc = {"reaction": {"floor": {"stats": {"p99_us": 100.0}}, "naive": None, "ecu": {"stats": {"p99_us": 300.0}}},
            "lockstep": {"inprocess": {"realtime_factor": 60.0}}, "jitter": {"plant": {"cycle": {"jitter_p99_us": 5.0}}},
            "skipped": {"jitter:cangen": "no vcan"}, "step_cost": None}  # fmt: skip
-    h = report.headline(doc)
+    h = table.headline(doc)
     assert h["ecu_over_floor_p99"] == 3.0 and h["naive_echo_p99_us"] is None
-    verdicts = {t["target"]: t["pass"] for t in report.targets(doc, h)}
+    verdicts = {t["target"]: t["pass"] for t in table.targets(doc, h)}
     assert verdicts == {"ECU reaction p99 vs floor": True, "ECU reaction p99 vs naive echo": None,
                         "lockstep in one process": True, "plant jitter p99 vs cangen": None}  # fmt: skip
 
@@ -165,9 +166,9 @@ def test_targets_without_both_figures_are_not_checked():
 def test_table_and_json_structure_with_a_tiny_run(tmp_path):
     doc = suite.run(tmp_path, Transport("remote", "", "test"), sizes=suite.Sizes(frames=15, rounds=2, step_calls=1),
                     stages=("reaction", "step_cost"), log=lambda s: None)  # fmt: skip
-    doc = report.finish(doc)
+    doc = table.finish(doc)
     assert doc["errors"] == {}
-    written = json.loads(report.write(doc, tmp_path).read_text())
+    written = json.loads(table.write(doc, tmp_path).read_text())
     for key in (*HEADLINE, "transport", "machine", "targets", "reaction", "step_cost"):
         assert key in written, key
     assert written["transport"]["interface"] == "remote"
@@ -179,7 +180,7 @@ def test_table_and_json_structure_with_a_tiny_run(tmp_path):
     assert written["reaction"]["ecu"]["notes"] == []  # the bench's capture analysis agrees
     assert written["ecu_over_floor_p99"] > 0 and written["ecu_over_naive_p99"] > 0
     assert all(t["pass"] in (True, False, None) for t in written["targets"])
-    text = report.table(doc)
+    text = table.table(doc)
     for label in ("raw round trip (floor)", "naive echo", "abs-ecu reaction", "EcuCore.step", "| target |"):
         assert label in text
     assert "lockstep" in text and "not run" in text  # the stages left out say so
@@ -204,7 +205,7 @@ def test_bench_command_writes_bench_json(tmp_path):
 @pytest.mark.vcan
 def test_raw_floor_answers_every_request_on_vcan0(tmp_path, fig5_inputs):
     from tools.benchmark import floor
-    from tools.transport import vcan_present
+    from tools.rig.transport import vcan_present
 
     if not vcan_present("vcan0"):
         pytest.skip("no vcan0 here (run inside the guest: abs-bench vcan vm -- python -m pytest -m vcan)")

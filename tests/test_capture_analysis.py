@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from dbc import (DBC_PATH, BrakeCmd, EcuMode, EcuStatus, FaultFlag, PlantTruth, SensorStatus, WheelSpeed,
                  get_codec, to_message)  # fmt: skip
-from tools.capture_analysis import (CaptureError, capture_from_messages, check_capture, pair_answers,
+from tools.analysis.capture_log import (CaptureError, capture_from_messages, check_capture, pair_answers,
                                     read_capture, unwrap_seq)  # fmt: skip
 from tools.cli import main
 

@@ -118,7 +118,7 @@ def test_no_chattering_inside_the_layer(name):
 @pytest.mark.parametrize("name", ["paper-fig5", "paper-fig6"])
 def test_no_chattering_without_bus_rounding(name):
     from scenarios.reader import load
-    from tools.offline import simulate
+    from tools.sim.offline import simulate
 
     c = simulate(load(name)).columns  # exact values: the controller's own smoothness
     inside = (np.abs(c["s"]) < 0.02) & (c["v_mps"] > 1.0)
@@ -144,7 +144,7 @@ def test_a_stale_integral_never_keeps_the_brake_off(name, seed):
     """With sensor noise on low adhesion the wheel can spin up out of the layer while z holds
     the torque at 0; z must unwind (it did not: the car rolled on at 1-2 m/s with the brake off)."""
     from scenarios.reader import load
-    from tools.offline import bus_quantiser, simulate
+    from tools.sim.offline import bus_quantiser, simulate
 
     doc = load(name).with_values("observer", feedback="state").with_values("sensor", noise_std="0.1 rad/s")
     run = simulate(doc, quantiser=bus_quantiser(), seed=seed)

@@ -12,8 +12,8 @@ import pytest
 
 from scenarios.faults import parse_fault
 from scenarios.reader import ScenarioError, load
-from tools.faults_report import longest_lock_s, recovery_periods
-from tools.inprocess import run_lockstep
+from tools.rig.fault_memory import longest_lock_s, recovery_periods
+from tools.sim.lockstep import run_lockstep
 
 pytestmark = pytest.mark.faults
 T = 1e-3

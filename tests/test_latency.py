@@ -13,9 +13,9 @@ import pytest
 
 from dbc import BrakeCmd, WheelSpeed, load_database
 from tests.test_capture_analysis import Event, loop, messages, without, write_capture, ws
-from tools.capture_analysis import capture_from_messages, read_capture
+from tools.analysis.capture_log import capture_from_messages, read_capture
 from tools.cli import main
-from tools.latency import Thresholds, cycle_stats, latency_report, message_cycle_stats, percentile, reaction_times
+from tools.analysis.timing import Thresholds, cycle_stats, latency_report, message_cycle_stats, percentile, reaction_times
 
 N = 1000
 # reactions 1..1000 us, each once, in a shuffled order: nearest-rank p50 = 500, p90 = 900,

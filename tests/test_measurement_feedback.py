@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from scenarios.reader import load
-from tools.offline import bus_quantiser, simulate
+from tools.sim.offline import bus_quantiser, simulate
 
 from .helpers import run_builtin
 

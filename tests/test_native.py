@@ -18,7 +18,7 @@ import pytest
 from dbc import native
 from dbc.native import MODULES
 from scenarios.reader import load
-from tools.inprocess import run_lockstep
+from tools.sim.lockstep import run_lockstep
 
 REQUIRE_ENV = "ABS_BENCH_REQUIRE_NATIVE"
 
@@ -51,7 +51,7 @@ def test_compiled_and_plain_python_give_the_same_lockstep_trace():
     fresh interpreter with ABS_BENCH_PURE=1: every column equal to the last bit."""
     doc = load("paper-fig6")
     here = run_lockstep(doc, max_periods=600).trace()
-    code = ("import json, sys; from scenarios.reader import load; from tools.inprocess import run_lockstep; "
+    code = ("import json, sys; from scenarios.reader import load; from tools.sim.lockstep import run_lockstep; "
             "from dbc import native; t = run_lockstep(load('paper-fig6'), max_periods=600).trace(); "
             "print(json.dumps({'status': native.status()[1], 'trace': {k: v.tolist() for k, v in t.items()}}))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,

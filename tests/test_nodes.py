@@ -16,7 +16,7 @@ from ecu.node import EcuNode
 from plant_emulator.config import plant_config
 from plant_emulator.node import RECORD_COLUMNS, PlantNode
 from scenarios.reader import load
-from tools.offline import bus_quantiser, simulate
+from tools.sim.offline import bus_quantiser, simulate
 
 CODEC = dbc.get_codec()
 _channels = itertools.count()
@@ -198,8 +198,8 @@ def test_plant_rejects_and_counts_bad_brake_commands():
 
 @pytest.mark.parametrize("name", ["paper-fig5", "paper-fig6", "paper-fig7", "paper-fig8"])
 def test_lockstep_over_virtual_bus_equals_offline_sim(name):
-    """Both node shells in one thread (tools.inprocess): frames encoded, checked, decoded."""
-    from tools.inprocess import run_lockstep
+    """Both node shells in one thread (tools.sim.lockstep): frames encoded, checked, decoded."""
+    from tools.sim.lockstep import run_lockstep
 
     doc = load(name)
     run = run_lockstep(doc)

@@ -72,7 +72,7 @@ def test_decode_frame_reads_a_can_fd_frame_whole():
 
 
 def test_the_capture_widens_a_socket_buffer_and_leaves_other_buses_alone():
-    from tools.capture import widen_receive_buffer
+    from tools.rig.capture import widen_receive_buffer
 
     class FakeSocketcan:  # only the attribute the capture uses: a python-can socketcan bus's socket
         def __init__(self) -> None:

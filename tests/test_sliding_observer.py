@@ -215,7 +215,7 @@ def test_in_the_loop_with_sensor_noise_tracks_and_stops(surface: str, limit_m: f
     1.5 m/s, with the estimate right, when the controller's integral (frozen outside its
     boundary layer at |z| > k) holds the brake off -- state feedback does the same."""
     from scenarios.reader import load
-    from tools.offline import bus_quantiser, simulate
+    from tools.sim.offline import bus_quantiser, simulate
 
     doc = load(surface).with_values("observer", feedback="sliding", mu_p_model=0.7)
     doc = doc.with_values("sensor", noise_std="0.1 rad/s")

@@ -40,7 +40,7 @@ import pytest
 import dbc
 from tests.helpers import edited
 from tools import cli
-from tools.trace import read_csv
+from tools.analysis.trace import read_csv
 
 pytestmark = pytest.mark.vcan
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from tools import vcan_vm
-from tools.commands import vcan as vcan_cmd
+from tools.cli import vcan as vcan_cmd
 from tools.errors import BenchError
 from tools.vcan_vm import bootimage, guest, host, initramfs, initscript, job, kernel, modules, prereqs
 from tools.vcan_vm.console import ConsoleFilter

@@ -4,7 +4,7 @@ Scenario paper-fig5 (full state feedback), so the driver's VehicleSpeedRef befor
 WheelSpeed is used, not ignored. The ECU runs as in a real-time run (its wall-clock
 WheelSpeed timeout on: the driver's closed loop keeps well inside it). Measured by
 ``roundtrip`` exactly as the floor and the naive echo are; in addition the capture is
-checked with the bench's own analysis (``tools.capture_analysis``): every answer a valid
+checked with the bench's own analysis (``tools.analysis.capture_log``): every answer a valid
 BrakeCmd (E2E CRC good), and its pairing giving the same reaction times.
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.capture_analysis import check_capture, pair_answers, read_capture
+from tools.analysis.capture_log import check_capture, pair_answers, read_capture
 
 SCENARIO = "paper-fig5"
 
@@ -34,5 +34,5 @@ def cross_check(capture: Path, reaction_us: np.ndarray, warmup: int) -> list[str
         notes.append(f"BrakeCmd frames rejected by the codec: {bad['BrakeCmd']}")
     theirs = pair_answers(cap).reaction_us[warmup:]
     if len(theirs) != len(reaction_us) or not np.array_equal(theirs, reaction_us):
-        notes.append(f"tools.capture_analysis.pair_answers disagrees: {len(theirs)} pairs against {len(reaction_us)}")
+        notes.append(f"tools.analysis.capture_log.pair_answers disagrees: {len(theirs)} pairs against {len(reaction_us)}")
     return notes

@@ -60,7 +60,7 @@ from dbc.rawcan import encode_frame
 from ecu.config import ecu_config
 from ecu.shell import EcuNode
 from scenarios.reader import load
-from tools.latency import percentile
+from tools.analysis.timing import percentile
 
 from .inputs import offline_inputs
 from .roundtrip import request_messages

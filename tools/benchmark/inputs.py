@@ -1,4 +1,4 @@
-"""Realistic ECU inputs: what an offline run (``tools.offline.simulate``) fed its ECU core.
+"""Realistic ECU inputs: what an offline run (``tools.sim.offline.simulate``) fed its ECU core.
 
 The offline loop rounds every value it hands the ECU through the bus quantiser, in a fixed
 order per period (wheel speed, brake demand, reference speed, then the torque request
@@ -15,7 +15,7 @@ import numpy as np
 
 from ecu.core import EcuInput, EcuMode
 from scenarios.reader import Document
-from tools.offline import OfflineRun, bus_quantiser, simulate
+from tools.sim.offline import OfflineRun, bus_quantiser, simulate
 
 
 @dataclass(frozen=True)

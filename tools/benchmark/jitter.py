@@ -4,7 +4,7 @@ The plant: ``abs-plant --mode realtime`` with ``abs-ecu`` on the bus, on a scena
 brakes for the whole ``seconds`` (snow, whose stop takes 13 s, with its end time set to
 ``seconds``: a copy written into the output folder), so every period is a braking one.
 Jitter is the p99 of |period - 1 ms| between consecutive WheelSpeed frames as the
-sniffer stamped them (``tools.latency.message_cycle_stats``, the analysis ``abs-bench
+sniffer stamped them (``tools.analysis.timing.message_cycle_stats``, the analysis ``abs-bench
 latency`` uses).
 
 cangen (can-utils) sends ``-n`` frames with ID 0x0B0 and a 1 ms gap on vcan0, sniffed and
@@ -22,9 +22,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from tools.capture_analysis import read_capture
-from tools.latency import CycleStats, message_cycle_stats
-from tools.transport import Transport
+from tools.analysis.capture_log import read_capture
+from tools.analysis.timing import CycleStats, message_cycle_stats
+from tools.rig.transport import Transport
 
 from .nodes import run_pair
 from .scenario_copy import with_end_time

@@ -1,13 +1,13 @@
 """(e) Lockstep speed: periods per second and the real-time factor, per transport.
 
-* ``cores``: the plant and ECU cores alone, no bus (``tools.offline.simulate`` with the
+* ``cores``: the plant and ECU cores alone, no bus (``tools.sim.offline.simulate`` with the
   bus quantiser);
 * ``inprocess``: both node shells in one thread over the in-process link
-  (``tools.inprocess.run_lockstep``): the target's "one process";
+  (``tools.sim.lockstep.run_lockstep``): the target's "one process";
 * ``inprocess_pure``: the same in a fresh process with ``ABS_BENCH_PURE=1``, the plain
   Python sources without the mypyc build (``dbc/native.py``), beside it in the same run;
 * ``remote`` / ``socketcan``: ``abs-bench run --mode lockstep`` with the two nodes as
-  processes (``tools.bench_run.run_bench``). Its speed is taken from its capture, first
+  processes (``tools.rig.session.run_bench``). Its speed is taken from its capture, first
   WheelSpeed to last BrakeCmd, so the processes' start and the result files are not in it;
   the whole run's wall time is reported beside it. Where a node takes longer to start than
   ``run_bench`` waits (inside the TCG guest), the same two node commands run under
@@ -34,11 +34,11 @@ from typing import Any
 from dbc import native
 from scenarios.common import read_run
 from scenarios.reader import Document
-from tools.bench_run import run_bench
-from tools.capture_analysis import read_capture
-from tools.inprocess import run_lockstep
-from tools.offline import bus_quantiser, simulate
-from tools.transport import Transport
+from tools.rig.session import run_bench
+from tools.analysis.capture_log import read_capture
+from tools.sim.lockstep import run_lockstep
+from tools.sim.offline import bus_quantiser, simulate
+from tools.rig.transport import Transport
 
 from .nodes import run_pair
 
@@ -73,7 +73,7 @@ def cores(doc: Document, repeats: int = 5) -> Lockstep:
         t0 = time.perf_counter()
         run = simulate(doc, quantiser=bus_quantiser())
         walls.append(time.perf_counter() - t0)
-    return Lockstep.of("cores", "plant + ECU cores, no bus (tools.offline.simulate)", len(run.columns["t_s"]),
+    return Lockstep.of("cores", "plant + ECU cores, no bus (tools.sim.offline.simulate)", len(run.columns["t_s"]),
                        min(walls), run.plant_cfg.period_s, median_wall_s=statistics.median(walls),
                        native=native.status()[1])  # fmt: skip
 
@@ -85,7 +85,7 @@ def inprocess(doc: Document, repeats: int = 5, transport: str = "inprocess") -> 
         walls.append(r.wall_s)
     note = "" if r.plant.counters.lost == 0 else f"{r.plant.counters.lost} commands lost"
     how = "mypyc build" if native.compiled() else "plain Python"
-    return Lockstep.of(transport, f"both node shells, one thread, in-process link (tools.inprocess), {how}",
+    return Lockstep.of(transport, f"both node shells, one thread, in-process link (tools.sim.lockstep), {how}",
                        r.periods, min(walls), r.plant.cfg.period_s, note=note, median_wall_s=statistics.median(walls),
                        native=native.status()[1])  # fmt: skip
 

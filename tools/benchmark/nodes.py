@@ -1,6 +1,6 @@
 """The two nodes as processes, started at once, sniffed, and released by BenchControl START.
 
-``abs-bench run`` (``tools.bench_run.run_bench``) starts the ECU, waits up to 20 s for it,
+``abs-bench run`` (``tools.rig.session.run_bench``) starts the ECU, waits up to 20 s for it,
 then the plant, and writes every result file. The bench needs less: the nodes and a capture.
 Here both start together (the plant with ``--wait-start``), each may take ``ready_timeout_s``
 (a Python process takes 20-30 s to start inside the TCG guest), and START goes out once both
@@ -18,8 +18,8 @@ from pathlib import Path
 import can
 
 import dbc
-from tools.bench_run import NodeProcess
-from tools.transport import Transport
+from tools.rig.session import NodeProcess
+from tools.rig.transport import Transport
 
 from . import ecu_reaction
 from .sniffer import open_sniffer

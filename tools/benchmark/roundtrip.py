@@ -40,10 +40,10 @@ import can
 import numpy as np
 
 import dbc
-from tools.bench_run import NodeProcess
-from tools.capture_analysis import read_capture
-from tools.latency import ReactionStats
-from tools.transport import Transport
+from tools.rig.session import NodeProcess
+from tools.analysis.capture_log import read_capture
+from tools.analysis.timing import ReactionStats
+from tools.rig.transport import Transport
 
 from .inputs import OfflineInputs
 from .sniffer import Sniffer, open_sniffer

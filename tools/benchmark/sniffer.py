@@ -6,9 +6,9 @@ TCG guest, where a Python sniffer drops frames from its socket buffer (seen as f
 Two more things keep candump from dropping frames there: a large socket buffer (``-r``),
 and its output going to a tmpfs (/dev/shm) while it runs, moved to ``path`` at the stop,
 since a write to the host's disk over 9p can stall it for longer than the buffer lasts.
-Elsewhere (the remote hub, or no candump) it is ``tools.capture.Capture``, python-can's
+Elsewhere (the remote hub, or no candump) it is ``tools.rig.capture.Capture``, python-can's
 own writer on its own connection, which on the hub records the hub's timestamps. Both
-write a candump ``.log`` that ``tools.capture_analysis.read_capture`` reads.
+write a candump ``.log`` that ``tools.analysis.capture_log.read_capture`` reads.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ import time
 from pathlib import Path
 from typing import Union
 
-from tools.capture import Capture
-from tools.transport import Transport
+from tools.rig.capture import Capture
+from tools.rig.transport import Transport
 
 CANDUMP_START_S = 0.5  # candump opens its socket at once; this covers a slow guest
 CANDUMP_RCVBUF = 8 << 20  # bytes; about 10000 frames (as root candump forces it past rmem_max)

@@ -25,8 +25,8 @@ import numpy as np
 
 from ecu.config import ecu_config
 from scenarios.reader import load
-from tools.latency import percentile
-from tools.offline import bus_quantiser
+from tools.analysis.timing import percentile
+from tools.sim.offline import bus_quantiser
 
 from .inputs import OfflineInputs, offline_inputs
 

@@ -6,7 +6,7 @@
 4. lockstep speed (e): cores, in process, then processes on the remote hub and on socketcan;
 5. ECU step cost (f).
 
-On the remote transport one hub (``tools.transport.Hub``) serves stages 1-3; each lockstep
+On the remote transport one hub (``tools.rig.transport.Hub``) serves stages 1-3; each lockstep
 run over processes starts its own, as ``abs-bench run`` does. A stage that fails is
 recorded with its one-line reason and the others still run; a stage that cannot run here
 (cangen without vcan) is recorded as skipped with its reason.
@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from scenarios.reader import load
-from tools.bench_run import READY_TIMEOUT_S
-from tools.transport import Hub, Transport, vcan_present
+from tools.rig.session import READY_TIMEOUT_S
+from tools.rig.transport import Hub, Transport, vcan_present
 
 from . import echo, ecu_reaction, floor, jitter, lockstep, machine, sniffer, step_cost
 from .frame_profile import profile
@@ -84,7 +84,7 @@ class _Recorder:
 
 def run(out: Path, transport: Transport, *, sizes: Sizes | None = None, stages: tuple[str, ...] = STAGES,
         python: str = sys.executable, log: Callable[[str], None] = print) -> dict[str, Any]:  # fmt: skip
-    """Run the stages into ``out``; returns the plain result document (see ``report``)."""
+    """Run the stages into ``out``; returns the plain result document (see ``table``)."""
     out.mkdir(parents=True, exist_ok=True)
     sizes = sizes or Sizes.default(machine.in_guest())
     frames = sizes.frames
@@ -207,5 +207,5 @@ def _slow_start(rec: _Recorder) -> str:
     ecu = (rec.results.get("reaction") or {}).get("ecu")
     if ecu and ecu["start_s"] >= 0.75 * READY_TIMEOUT_S:
         return (f"abs-ecu took {ecu['start_s']:.0f} s to start in this run, and run_bench waits "
-                f"{READY_TIMEOUT_S:g} s (tools.bench_run.READY_TIMEOUT_S) for each node")
+                f"{READY_TIMEOUT_S:g} s (tools.rig.session.READY_TIMEOUT_S) for each node")
     return ""

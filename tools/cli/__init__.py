@@ -1,4 +1,4 @@
-"""The ``abs-bench`` command: one subcommand per module in ``tools.commands``.
+"""The ``abs-bench`` command: one subcommand per module in ``tools.cli``.
 
 Each subcommand module defines ``add_parser(subparsers)``, which registers its parser
 and sets ``func`` to a callable taking the parsed arguments and returning an exit code
@@ -23,9 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         try:
-            module = importlib.import_module(f"tools.commands.{name}")
+            module = importlib.import_module(f"tools.cli.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"tools.commands.{name}":
+            if exc.name == f"tools.cli.{name}":
                 continue  # a subcommand not built yet
             raise
         module.add_parser(sub)
@@ -44,5 +44,3 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())

@@ -9,7 +9,7 @@ from pathlib import Path
 from scenarios.faults import KINDS, parse_fault
 from scenarios.reader import builtin_names, load
 
-from ..transport import choose
+from tools.rig.transport import choose
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bench_run import run_bench  # heavy imports (matplotlib) only when run
+    from tools.rig.session import run_bench  # heavy imports (matplotlib) only when run
 
     from scenarios.common import read_run
 
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     faults = tuple(parse_fault(f, period) for f in args.fault)
     transport = choose(args.interface, args.channel)
     if transport.interface == "virtual":
-        from ..errors import BenchError
+        from tools.errors import BenchError
 
         raise BenchError("interface virtual works in one process only; abs-bench run starts processes (use remote)")
     mode = args.mode or ("realtime" if transport.interface == "socketcan" else "lockstep")

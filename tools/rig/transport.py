@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import BenchError
+from tools.errors import BenchError
 
 HUB_HOST = "127.0.0.1"  # loopback only: these machines must not send to any network
 

@@ -16,10 +16,10 @@ from typing import Any
 import dbc
 from scenarios.reader import Document
 
-from .bench_run import NodeProcess, _bench_send
-from .capture import Capture
-from .capture_analysis import check_capture, read_capture
-from .transport import Hub, Transport
+from tools.rig.session import NodeProcess, _bench_send
+from tools.rig.capture import Capture
+from tools.analysis.capture_log import check_capture, read_capture
+from tools.rig.transport import Hub, Transport
 
 WARMUP_S = 10.0
 

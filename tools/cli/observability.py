@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from ecu.observers_config import nominal_model
     from scenarios.common import read_vehicle
 
-    from ..offline import bus_quantiser, simulate
+    from tools.sim.offline import bus_quantiser, simulate
 
     doc = load(args.scenario)
     result = simulate(doc, quantiser=bus_quantiser())

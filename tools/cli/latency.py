@@ -4,7 +4,7 @@
 
 Prints a compact table, writes ``latency.json`` and ``latency_hist.png`` into ``--out``
 (default: the capture's directory) and exits 1 when a threshold given here is broken,
-naming each one. See ``tools.latency`` for what is measured.
+naming each one. See ``tools.analysis.timing`` for what is measured.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..capture_analysis import load_codec, pair_answers, read_capture
-from ..latency import Thresholds, format_table, latency_report, write_outputs
+from tools.analysis.capture_log import load_codec, pair_answers, read_capture
+from tools.analysis.timing import Thresholds, format_table, latency_report, write_outputs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -14,9 +14,9 @@ from ecu.config import EcuConfig
 from plant_emulator.plant import PlantConfig
 from plant_emulator.tyre import BurckhardtCurve, PaperCurve
 
-from .figures import paper_figure
-from .summary import clean, summarise
-from .trace import write_csv
+from tools.analysis.figures import paper_figure
+from tools.analysis.summary import clean, summarise
+from tools.analysis.trace import write_csv
 
 
 def plant_params(p: PlantConfig) -> dict[str, Any]:

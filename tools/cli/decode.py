@@ -7,7 +7,7 @@
 Lines look like ``cantools decode --single-line``'s: ``timestamp Name(Sig: value unit, ...)``,
 signals in DBC order, value-table names for enums. Frames the codec rejects are printed
 with the reason and their raw payload. The exit status is 1 when the check fails (bad
-CRC, unanswered WheelSpeed, non-contiguous seq; see ``tools.capture_analysis``), in both
+CRC, unanswered WheelSpeed, non-contiguous seq; see ``tools.analysis.capture_log``), in both
 modes; without ``--check`` one line on stderr then says why.
 """
 
@@ -24,7 +24,7 @@ from typing import Any
 
 from dbc import Codec, Rejected
 
-from ..capture_analysis import Capture, check_capture, format_id, format_report, load_codec, read_capture
+from tools.analysis.capture_log import Capture, check_capture, format_id, format_report, load_codec, read_capture
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

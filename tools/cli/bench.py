@@ -15,8 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import BenchError
-from ..transport import choose
+from tools.errors import BenchError
+from tools.rig.transport import choose
 
 GUEST_TIMEOUT_S = 900.0
 
@@ -45,15 +45,15 @@ def run(args: argparse.Namespace) -> int:
         raise BenchError(f"--frames must be at least 1, not {args.frames}")
     if args.vm:
         return _in_guest(args)
-    from ..benchmark import machine, report, suite  # heavy imports only when run
+    from tools.benchmark import machine, suite, table  # heavy imports only when run
 
     transport = choose(args.interface, None)
     print(f"abs-bench bench: {transport.reason}", flush=True)
     sizes = suite.Sizes.default(machine.in_guest(), args.frames)
-    doc = report.finish(suite.run(args.out, transport, sizes=sizes, log=lambda s: print(s, flush=True)))
-    path = report.write(doc, args.out)
+    doc = table.finish(suite.run(args.out, transport, sizes=sizes, log=lambda s: print(s, flush=True)))
+    path = table.write(doc, args.out)
     print()
-    print(report.table(doc))
+    print(table.table(doc))
     print(f"\nwrote {path}")
     if doc["errors"]:
         return 1
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _in_guest(args: argparse.Namespace) -> int:
-    from .. import vcan_vm
+    from tools import vcan_vm
 
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)

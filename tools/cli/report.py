@@ -24,8 +24,8 @@ def _fmt(x: float | None, spec: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..offline import bus_quantiser, simulate  # heavy imports (matplotlib) only when run
-    from ..report import write_results
+    from tools.sim.offline import bus_quantiser, simulate  # heavy imports (matplotlib) only when run
+    from tools.analysis.results import write_results
 
     q = bus_quantiser()
     summaries = {}
@@ -59,7 +59,7 @@ def _robustness(out: Path, q) -> None:
     sensor noise (0.1 rad/s): RMS vehicle-speed error while ABS is active, stop distance."""
     import numpy as np
 
-    from ..offline import simulate
+    from tools.sim.offline import simulate
 
     print("| observer | sensor noise | " + " | ".join(f"{s}: v error RMS m/s, stop m" for s in SURFACES) + " |")
     print("|---|---|" + "---|" * len(SURFACES))

@@ -13,7 +13,7 @@ import numpy as np
 
 from dbc import read_record
 
-from .errors import BenchError
+from tools.errors import BenchError
 
 PLANT_COLUMNS = ("t_s", "v_mps", "omega_v_radps", "omega_w_radps", "slip", "mu", "mu_peak_road", "distance_m",
                  "brake_torque_cmd_nm", "brake_torque_nm", "substeps")  # fmt: skip

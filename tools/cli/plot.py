@@ -17,8 +17,8 @@ from pathlib import Path
 
 from dbc import Codec
 
-from ..capture_analysis import Capture, load_codec, read_capture
-from ..errors import BenchError
+from tools.analysis.capture_log import Capture, load_codec, read_capture
+from tools.errors import BenchError
 
 DEFAULT_SIGNALS = ("WheelSpeedMeas", "BrakeTorqueReq", "VehicleSpeedEst", "SlipEst", "SlipTarget",
                    "VehicleSpeedTrue", "SlipTrue")  # fmt: skip

@@ -1,6 +1,6 @@
 """Per-call cost of the codec against cantools with library defaults.
 
-    python -m dbc.benchmark [--frames 20000] [--repeat 7]
+    python -m tools.benchmark.codec_speed [--frames 20000] [--repeat 7]
 
 The reference is the naive echo node: ``db.decode_message(id, data)`` for WheelSpeed
 and ``db.encode_message(id, signals)`` for BrakeCmd, defaults everywhere (strict encode,
@@ -18,10 +18,10 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from .codec import get_codec
-from .database import load_database
-from .e2e import reference_crc
-from .messages import BrakeCmd, EcuMode, FaultFlag, SensorStatus, WheelSpeed
+from dbc.codec import get_codec
+from dbc.database import load_database
+from dbc.e2e import reference_crc
+from dbc.messages import BrakeCmd, EcuMode, FaultFlag, SensorStatus, WheelSpeed
 
 
 def _best_us(fn: Callable[[Sequence[Any]], None], items: Sequence[Any], repeat: int) -> float:

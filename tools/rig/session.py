@@ -28,12 +28,12 @@ from scenarios.common import read_run
 from scenarios.faults import Fault, read_faults
 from scenarios.reader import Document
 
-from .capture import Capture
-from .errors import BenchError
-from .faults_report import fault_summary, merge_fault_memory
-from .join import join, load_record
-from .report import write_results
-from .transport import Hub, Transport, terminate
+from tools.rig.capture import Capture
+from tools.errors import BenchError
+from tools.rig.fault_memory import fault_summary, merge_fault_memory
+from tools.analysis.join import join, load_record
+from tools.analysis.results import write_results
+from tools.rig.transport import Hub, Transport, terminate
 
 READY_TIMEOUT_S = 120.0  # a node starts in about 1 s here, but 20-30 s in the TCG guest
 
@@ -253,7 +253,7 @@ def _concat(records: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 def _capture_checks(path: Path) -> dict[str, Any]:
     """The capture's own checks: every WheelSpeed answered once, sequence contiguous, CRCs valid."""
-    from .capture_analysis import check_capture, read_capture
+    from tools.analysis.capture_log import check_capture, read_capture
 
     report = check_capture(read_capture(path))
     return {"capture_check": report.to_dict()}

@@ -21,8 +21,8 @@ from scenarios.faults import Fault, read_faults
 
 from scenarios.reader import Document
 
-from .faults_report import merge_fault_memory
-from .loopback import link
+from tools.rig.fault_memory import merge_fault_memory
+from tools.sim.loopback import link
 
 
 @dataclass
@@ -41,7 +41,7 @@ class InProcessRun:
 
         from plant_emulator.shell import RECORD_COLUMNS as PLANT_COLUMNS
 
-        from .join import join
+        from tools.analysis.join import join
 
         p = np.array(self.plant.rows, dtype=float).reshape(len(self.plant.rows), len(PLANT_COLUMNS))
         rows = self.ecu_rows
@@ -56,7 +56,7 @@ class InProcessRun:
 
 def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None,
                  faults: tuple[Fault, ...] = ()) -> InProcessRun:  # fmt: skip
-    """Run the scenario in lockstep through both node shells over an in-process link (``tools.loopback``).
+    """Run the scenario in lockstep through both node shells over an in-process link (``tools.sim.loopback``).
 
     Frame faults go to the plant's injector; ``ecu_kill`` is played by not handing frames
     to the ECU for its duration and then starting a fresh ECU (a restart: no state kept);

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from scenarios.reader import load
 
-from ..transport import choose
+from tools.rig.transport import choose
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..soak import soak
+    from tools.rig.endurance import soak
 
     transport = choose(args.interface, args.channel)
     print(f"abs-bench soak: {transport.reason}; {args.minutes:g} min of real time", flush=True)

@@ -23,8 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..offline import bus_quantiser, simulate  # heavy imports (matplotlib) only when run
-    from ..report import write_results
+    from tools.sim.offline import bus_quantiser, simulate  # heavy imports (matplotlib) only when run
+    from tools.analysis.results import write_results
 
     doc = load(args.scenario)
     result = simulate(doc, quantiser=None if args.no_bus_scaling else bus_quantiser(), seed=args.seed)

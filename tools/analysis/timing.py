@@ -28,7 +28,7 @@ import numpy as np
 from cantools.database.can import Database
 
 from dbc import cycle_time_ms
-from tools.capture_analysis import Capture, Pairing, PairingReport, pair_answers, pairing_report
+from tools.analysis.capture_log import Capture, Pairing, PairingReport, pair_answers, pairing_report
 
 GAP_FACTOR = 1.5  # a period longer than this many nominal periods is a gap
 EARLY_FACTOR = 0.5  # one shorter than this is a burst (two frames in one slot)

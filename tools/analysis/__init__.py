@@ -1,0 +1,1 @@
+"""What a run leaves: captures decoded and checked, timing, traces, figures, summaries, results tables."""

@@ -1,0 +1,1 @@
+"""The bench rig: transports, the hub, the capture, the node processes of a run, the soak."""

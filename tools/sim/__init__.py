@@ -1,0 +1,1 @@
+"""Runs without processes: the offline core loop and lockstep in one process."""
