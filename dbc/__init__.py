@@ -9,13 +9,16 @@ from .native import use_compiled
 __path__ = use_compiled(__name__, __path__)  # the mypyc build, when fresh (dbc/native.py)
 
 from .bus import BusOpenError, open_bus
-from .record import RowRecorder, read_record
+from .rawcan import ERROR, EXTENDED, REMOTE, CanFrame, FrameIO, frame_of, message_of
+from .sequence import SEQ_MODULO, seq_step, unwrap
+from .record import Column, RowRecorder, read_record
 from .codec import (
     Codec,
     MessageSpec,
     Receiver,
     Rejected,
     Rejection,
+    frame_id,
     get_codec,
     quantise,
     to_message,
@@ -42,7 +45,19 @@ from .messages import (
 )
 
 __all__ = [
+    "CanFrame",
+    "ERROR",
+    "EXTENDED",
+    "REMOTE",
+    "FrameIO",
+    "SEQ_MODULO",
+    "frame_id",
+    "frame_of",
+    "message_of",
+    "seq_step",
+    "unwrap",
     "BusOpenError",
+    "Column",
     "RowRecorder",
     "read_record",
     "open_bus",

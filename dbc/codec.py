@@ -279,6 +279,11 @@ def get_codec() -> Codec:
     return Codec()
 
 
+def frame_id(message: str | type) -> int:
+    """The arbitration ID of a message of the contract, by name or frame type, as the DBC gives it."""
+    return get_codec().spec(message).frame_id
+
+
 def quantise(message_name: str, signal_name: str, value: float) -> float:
     """``value`` as the receiver decodes it after encoding: rounded to the signal's
     resolution and saturated at its min/max. Equal to encode -> decode through the codec,

@@ -28,14 +28,17 @@ CAN_RTR_FLAG: Final = 0x40000000
 CAN_ERR_FLAG: Final = 0x20000000
 CANFD_MTU: Final = 72  # read whole whatever comes, a CAN FD frame too
 
-# Received.flags
+# CanFrame.flags
 EXTENDED: Final = 1
 ERROR: Final = 2
 REMOTE: Final = 4
 
 
-class Received:
-    """One frame as a node reads it: identifier, payload, and EXTENDED/ERROR/REMOTE flags."""
+class CanFrame:
+    """One frame as a node reads and writes it: identifier, payload, EXTENDED/ERROR/REMOTE
+    flags. The one form a frame takes between a bus and a node (``ecu.bus_node``,
+    ``plant_emulator.bus_node``); the I/O shells turn it into a socket write or a
+    ``can.Message`` and back."""
 
     __slots__ = ("arbitration_id", "data", "flags")
 
@@ -43,22 +46,35 @@ class Received:
     data: bytes | bytearray
     flags: int
 
-    def __init__(self, arbitration_id: int, data: bytes | bytearray, flags: int) -> None:
+    def __init__(self, arbitration_id: int, data: bytes | bytearray, flags: int = 0) -> None:
         self.arbitration_id = arbitration_id
         self.data = data
         self.flags = flags
 
+    def __repr__(self) -> str:
+        return f"CanFrame(0x{self.arbitration_id:X}, {bytes(self.data).hex()}, flags={self.flags})"
+
 
 def flags_of(msg: can.Message) -> int:
-    """The Received flags of a python-can message."""
+    """The CanFrame flags of a python-can message."""
     return (EXTENDED if msg.is_extended_id else 0) | (ERROR if msg.is_error_frame else 0) | (
         REMOTE if msg.is_remote_frame else 0
     )
 
 
-def received(msg: can.Message) -> Received:
+def frame_of(msg: can.Message) -> CanFrame:
     """A python-can message as a node reads it."""
-    return Received(msg.arbitration_id, msg.data, flags_of(msg))
+    return CanFrame(msg.arbitration_id, msg.data, flags_of(msg))
+
+
+def message_of(frame: CanFrame) -> can.Message:
+    """A node's frame as a python-can message (error and remote frames and extended IDs too)."""
+    f = frame.flags
+    if not f:
+        return to_message(frame.arbitration_id, frame.data)
+    return can.Message(arbitration_id=frame.arbitration_id, data=bytes(frame.data), dlc=len(frame.data),
+                       is_extended_id=bool(f & EXTENDED), is_error_frame=bool(f & ERROR),
+                       is_remote_frame=bool(f & REMOTE))  # fmt: skip
 
 
 def raw_socket(bus: can.BusABC) -> socket.socket | None:
@@ -74,13 +90,13 @@ def raw_socket(bus: can.BusABC) -> socket.socket | None:
     return sock
 
 
-def decode_frame(buf: bytes) -> Received:
+def decode_frame(buf: bytes) -> CanFrame:
     """A ``struct can_frame`` (or ``canfd_frame``) as read from a CAN_RAW socket."""
     can_id, length = _HEAD.unpack_from(buf)
     flags = (EXTENDED if can_id & CAN_EFF_FLAG else 0) | (ERROR if can_id & CAN_ERR_FLAG else 0) | (
         REMOTE if can_id & CAN_RTR_FLAG else 0
     )
-    return Received(can_id & (0x1FFFFFFF if flags & EXTENDED else 0x7FF), buf[8 : 8 + length], flags)
+    return CanFrame(can_id & (0x1FFFFFFF if flags & EXTENDED else 0x7FF), buf[8 : 8 + length], flags)
 
 
 def encode_frame(arbitration_id: int, data: bytes) -> bytes:
@@ -99,26 +115,27 @@ class FrameIO:
     def raw(self) -> bool:
         return self.sock is not None
 
-    def send(self, arbitration_id: int, data: bytes) -> None:
+    def send(self, frame: CanFrame) -> None:
+        """One frame: on the raw socket when it is a plain data frame, else through python-can."""
         sock = self.sock
-        if sock is None:
-            self.bus.send(to_message(arbitration_id, data))
+        if sock is None or frame.flags:
+            self.bus.send(message_of(frame))
             return
         try:
-            sock.send(encode_frame(arbitration_id, data))
+            sock.send(encode_frame(frame.arbitration_id, bytes(frame.data)))
         except OSError as exc:
             raise can.CanOperationError(f"Failed to transmit: {exc.strerror}", exc.errno) from exc
 
-    def send_message(self, msg: can.Message) -> None:
-        """A python-can message as it is (the fault injector's frames: error frames too)."""
-        self.bus.send(msg)
+    def send_all(self, frames: list[CanFrame]) -> None:
+        for f in frames:
+            self.send(f)
 
-    def recv(self, timeout: float | None) -> Received | None:
+    def recv(self, timeout: float | None) -> CanFrame | None:
         """The next frame within ``timeout`` seconds (None: wait as long as it takes)."""
         sock = self.sock
         if sock is None:
             msg = self.bus.recv(timeout)
-            return None if msg is None else received(msg)
+            return None if msg is None else frame_of(msg)
         try:
             if timeout is None or timeout > 0.0:
                 if not select.select([sock], [], [], timeout)[0]:

@@ -19,6 +19,23 @@ import numpy as np
 FLUSH_ROWS = 50  # 50 ms at 1 ms: what a SIGKILL may cost
 
 
+class Column:
+    """One column of a node's record: its name (unit suffix), what it means, and whether
+    it is part of the run's trace (``trace.csv``: the plant's and the ECU's trace columns)."""
+
+    __slots__ = ("name", "meaning", "trace")
+
+    def __init__(self, name: str, meaning: str, trace: bool = True) -> None:
+        self.name, self.meaning, self.trace = name, meaning, trace
+
+    def __repr__(self) -> str:
+        return f"Column({self.name!r})"
+
+
+def names(columns: Sequence[Column]) -> tuple[str, ...]:
+    return tuple(c.name for c in columns)
+
+
 class RowRecorder:
     """Append-only float64 rows with named columns, plus a JSON header of metadata."""
 

@@ -6,8 +6,21 @@ sequence times. The table of detections and reactions is in the README ("Faults"
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from typing import Any, Callable
+
+
+class Plausible(enum.Enum):
+    """The verdict on one wheel-speed sample."""
+
+    OK = 0
+    SPIKE = 1  # beyond what the wheel can do since the last sample: not used, the observer predicts
+    FAULT = 2  # ``confirm`` spikes in a row: the sensor itself is wrong
+    STUCK = 3  # unchanged for too long while the braked wheel turns
+
+
+_OK, _SPIKE, _FAULT, _STUCK = Plausible.OK, Plausible.SPIKE, Plausible.FAULT, Plausible.STUCK  # no Enum lookup per frame
 
 
 @dataclass
@@ -66,16 +79,16 @@ class Plausibility:
     def reset(self) -> None:
         self._last, self._implausible, self._same = None, 0, 0
 
-    def check(self, y: float, periods: int, braking: bool) -> str:
-        """'ok', 'spike' (this sample is not used), 'fault' (confirmed implausible) or 'stuck'."""
+    def check(self, y: float, periods: int, braking: bool) -> Plausible:
+        """The verdict on sample ``y`` [rad/s], ``periods`` after the last accepted one."""
         last = self._last
         if last is None:
             self._last = y
-            return "ok"
+            return _OK
         if abs(y - last) > self.a_max_radps2 * self.period_s * periods + self.margin_radps:
             self._implausible += 1
-            return "fault" if self._implausible >= self.confirm else "spike"
+            return _FAULT if self._implausible >= self.confirm else _SPIKE
         self._implausible = 0
         self._same = self._same + 1 if (y == last and braking and y > self.stuck_min_radps) else 0
         self._last = y
-        return "stuck" if self._same >= self.stuck_periods else "ok"
+        return _STUCK if self._same >= self.stuck_periods else _OK

@@ -1,8 +1,9 @@
-"""``abs-ecu``: the ABS ECU node, an I/O shell over a ``can.BusABC``.
+"""``abs-ecu``: the ABS ECU node as a process on a ``can.BusABC``.
 
-The process around ``ecu.shell.EcuNode`` (which says what the node does per frame):
-arguments, the bus, signals, one-line errors. Kept apart from the shell so that the
-shell can be compiled (``make native``) while ``python -m ecu.node`` still runs this file.
+Arguments, the bus, signals, one-line errors around ``ecu.shell.EcuShell`` (the I/O
+loop) and ``ecu.bus_node.EcuNode`` (what the node does per frame). Kept apart from them
+so that they can be compiled (``make native``) while ``python -m ecu.node`` still runs
+this file.
 """
 
 from __future__ import annotations
@@ -18,10 +19,9 @@ import can
 import dbc
 from scenarios.reader import ScenarioError, load
 
+from .bus_node import EcuNode
 from .config import ecu_config
-from .shell import RECORD_COLUMNS, STATUS_EVERY, EcuNode
-
-__all__ = ["RECORD_COLUMNS", "STATUS_EVERY", "EcuNode", "main"]
+from .shell import EcuShell
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="abs-ecu", description=__doc__.splitlines()[0])
@@ -41,9 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     except dbc.BusOpenError as exc:
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2
-    node = EcuNode(cfg, bus)
+    node = EcuNode(cfg)
+    shell = EcuShell(node, bus)
     if args.record:
-        node.record_to(args.record)
+        shell.record_to(args.record)
 
     def stop(signum: int, frame: Any) -> None:
         node.stop_requested = True
@@ -53,12 +54,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"abs-ecu: ready on {bus.channel_info} ({cfg.feedback} feedback)", flush=True)
     status = 0
     try:
-        node.run(args.max_idle)
+        shell.run(args.max_idle)
     except can.CanError as exc:
         print(f"abs-ecu: error: bus failed: {exc}", file=sys.stderr)
         status = 1
     finally:
-        node.close_record()
+        shell.close_record()
         bus.shutdown()
     rej = ", ".join(f"{k} {v}" for k, v in sorted(node.rejections.items())) or "none"
     print(f"abs-ecu: {node.handled} periods handled, rejected: {rej}, timeouts {node.timeouts}, "

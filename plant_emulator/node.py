@@ -1,9 +1,9 @@
-"""``abs-plant``: the plant emulator node, an I/O shell over a ``can.BusABC``.
+"""``abs-plant``: the plant emulator node as a process on a ``can.BusABC``.
 
-The process around ``plant_emulator.shell.PlantNode`` (which says what the node does
-per period and how it keeps time): arguments, the bus, signals, one-line errors. Kept
-apart from the shell so that the shell can be compiled (``make native``) while
-``python -m plant_emulator.node`` still runs this file.
+Arguments, the bus, signals, one-line errors around ``plant_emulator.shell.PlantShell``
+(the timing modes and the soak) and ``plant_emulator.bus_node.PlantNode`` (what the node
+does per period). Kept apart from them so that they can be compiled (``make native``)
+while ``python -m plant_emulator.node`` still runs this file.
 """
 
 from __future__ import annotations
@@ -21,10 +21,9 @@ from scenarios.common import read_run
 from scenarios.faults import parse_fault, read_faults
 from scenarios.reader import ScenarioError, load
 
+from .bus_node import PlantNode
 from .config import plant_config
-from .shell import RECORD_COLUMNS, PlantCounters, PlantNode
-
-__all__ = ["RECORD_COLUMNS", "PlantCounters", "PlantNode", "build_parser", "main"]
+from .shell import PlantShell
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
@@ -59,8 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     except dbc.BusOpenError as exc:
         print(f"abs-plant: error: {exc}", file=sys.stderr)
         return 2
-    node = PlantNode(cfg, bus, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps, mode=args.mode,
-                     seed=args.seed, cmd_timeout_s=args.cmd_timeout, faults=faults)  # fmt: skip
+    node = PlantNode(cfg, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps,
+                     lockstep=args.mode == "lockstep", seed=args.seed, faults=faults)  # fmt: skip
+    shell = PlantShell(node, bus, cmd_timeout_s=args.cmd_timeout)
 
     def stop(signum: int, frame: Any) -> None:
         node.stop_requested = True
@@ -68,21 +68,21 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     if args.record:
-        node.record_to(args.record)
+        shell.record_to(args.record)
     print(f"abs-plant: ready on {bus.channel_info} ({args.mode})", flush=True)
     status = 0
     try:
-        if args.wait_start and not node.wait_start(args.start_timeout):
+        if args.wait_start and not shell.wait_start(args.start_timeout):
             print("abs-plant: no START from the bench; stopping", file=sys.stderr)
             return 3
-        c = node.run(args.soak)
+        c = shell.run(args.mode == "realtime", args.soak)
         print(f"abs-plant: {c.periods} periods, {c.lost} commands lost, {c.late} late, {c.rejected} rejected, "
               f"{c.unknown_ids} unknown IDs, {c.late_periods} late periods", flush=True)  # fmt: skip
     except can.CanError as exc:
         print(f"abs-plant: error: bus failed: {exc}", file=sys.stderr)
         status = 1
     finally:
-        node.close_record()
+        shell.close_record()
         bus.shutdown()
     return status
 

@@ -30,7 +30,7 @@ def test_frames_sent_on_the_raw_socket_are_struct_can_frame(pair):
     io = FrameIO(can.Bus(interface="virtual", channel="rawcan-test-1"), sock=a)
     assert io.raw
     fid, data = dbc.get_codec().encode(dbc.BrakeCmd(3, dbc.EcuMode.ABS_ACTIVE, 77, 512.5, dbc.FaultFlag.NONE))
-    io.send(fid, data)
+    io.send(dbc.CanFrame(fid, data))
     can_id, length, payload = struct.unpack("=IB3x8s", b.recv(72))
     assert (can_id, length, payload) == (fid, 8, data)
 
@@ -57,7 +57,7 @@ def test_without_a_raw_socket_the_same_frames_go_through_python_can():
             can.Bus(interface="virtual", channel="rawcan-test-3") as peer:  # fmt: skip
         io = FrameIO(node_bus)
         assert not io.raw and raw_socket(node_bus) is None  # only a socketcan bus has one
-        io.send(0x0A0, bytes(8))
+        io.send(dbc.CanFrame(dbc.frame_id(dbc.BrakeCmd), bytes(8)))
         msg = peer.recv(1.0)
         assert msg is not None and (msg.arbitration_id, bytes(msg.data), msg.is_extended_id) == (0x0A0, bytes(8), False)
         peer.send(can.Message(arbitration_id=0x7FF, data=b"\xff", is_extended_id=False))

@@ -1,7 +1,9 @@
 """The run trace: one row per ECU period, written as ``trace.csv``.
 
-Row k holds the plant's state at t_k and the brake torque applied over [t_k, t_k + T).
-Slip is negative while braking; brake torques are >= 0.
+Its columns are the nodes' record columns marked ``trace`` (``plant_emulator.record``,
+then ``ecu.record``): row k holds the plant's state at t_k, the brake torque applied over
+[t_k, t_k + T), and what the ECU computed for period k. Slip is negative while braking;
+brake torques are >= 0.
 """
 
 from __future__ import annotations
@@ -11,34 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-# Column -> meaning. The first block is the contract of ``abs-bench sim`` and ``run``.
-COLUMNS: dict[str, str] = {
-    "t_s": "time t_k [s]",
-    "v_mps": "true vehicle speed [m/s]",
-    "omega_v_radps": "true vehicle angular speed x1 = v / r_w [rad/s]",
-    "omega_w_radps": "true wheel angular speed x2 [rad/s]",
-    "slip": "true wheel slip (eq. 3)",
-    "slip_target": "desired slip lambda_d",
-    "brake_torque_cmd_nm": "the ECU's brake torque request for [t_k, t_k + T) [N m]",
-    "brake_torque_nm": "brake torque applied at the wheel, mean over [t_k, t_k + T) [N m]",
-    "s": "sliding variable s = slip_est - slip_target (eq. 16), as the ECU sees it",
-    "mu": "true adhesion coefficient",
-    "mu_peak_road": "the road's peak adhesion at t_k",
-    "distance_m": "travelled distance [m]",
-    "omega_w_meas_radps": "measured wheel speed, as the ECU receives it [rad/s]",
-    "v_est_mps": "the ECU's vehicle-speed estimate [m/s]",
-    "omega_v_est_radps": "the ECU's estimate of x1 [rad/s]",
-    "slip_est": "the ECU's slip estimate",
-    "k_gain": "switching gain k of eq. (20) as used [1/s]",
-    "saturated": "1 when the request was clipped at 0 or its limit",
-    "mode": "ECU mode: 0 passive, 1 ABS active, 2 fallback",
-    "substeps": "RK4 substeps the plant took in this period",
-    "omega_w_est_radps": "the ECU's estimate of x2 [rad/s] (the measurement with state feedback)",
-    "P11": "EKF covariance of x1 [(rad/s)^2] (NaN for other feedback)",
-    "P12": "EKF covariance of x1 and x2 [(rad/s)^2]",
-    "P22": "EKF covariance of x2 [(rad/s)^2]",
-    "mu_p_est": "the sliding observer's estimate of the road's peak adhesion (NaN for other feedback)",
-}
+from ecu import record as ecu_record
+from plant_emulator import record as plant_record
+
+# Column -> meaning: the plant's trace columns, then the ECU's, as their records define them.
+PLANT_TRACE: tuple[str, ...] = tuple(c.name for c in plant_record.COLUMNS if c.trace)
+ECU_TRACE: tuple[str, ...] = tuple(c.name for c in ecu_record.COLUMNS if c.trace)
+COLUMNS: dict[str, str] = {c.name: c.meaning for c in (*plant_record.COLUMNS, *ecu_record.COLUMNS) if c.trace}
 
 
 def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:

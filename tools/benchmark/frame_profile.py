@@ -1,4 +1,4 @@
-"""Where the ECU's time per frame goes: ``EcuNode.handle`` profiled in process.
+"""Where the ECU's time per frame goes: ``EcuShell.handle`` profiled in process.
 
 The ECU node (paper-fig5, state feedback) runs in this process on its own connection to the
 bench's transport; a second connection feeds it the driver's periods (VehicleSpeedRef,
@@ -11,25 +11,25 @@ section is timed with ``perf_counter_ns`` around the call that does it:
 * ``decode``: ``Receiver.receive`` (DLC, E2E CRC and counter, unpack, ranges);
 * ``step``: ``EcuCore.step`` (observer + controller + modes);
 * ``encode``: ``Codec.encode`` (pack, E2E CRC) of every frame sent;
-* ``message``: ``dbc.to_message`` (building the ``can.Message``), or the ``struct
-  can_frame`` on the raw socket;
-* ``send``: ``bus.send``, or the raw socket's ``send``;
-* ``other``: the rest of ``handle`` (dispatch, the frame and input tuples, the period's
-  record row, the status frames' bookkeeping), i.e. ``handle`` minus its timed parts.
+* ``send``: ``FrameIO.send_all``: the ``struct can_frame`` and the raw socket's ``send``,
+  or the ``can.Message`` and ``bus.send``;
+* ``other``: the rest of ``handle`` (dispatch, the frame and input records, the period's
+  record row, the supervisor, the status frames' bookkeeping), i.e. ``handle`` minus its
+  timed parts.
 
-``encode``, ``message`` and ``send`` come from a subclass whose ``_send`` is
-``EcuNode._send`` split into its three calls. Figures are per period (two frames received,
+The sections are timed by wrappers put in the node's and the shell's attributes
+(``_Timed``). Figures are per period (two frames received,
 one BrakeCmd sent, plus EcuStatus and EcuDiag every 10th period), over the warm periods:
 those the node takes back to back. The first period of each chunk follows ``wait_s`` of
 idling, as every period of a real 1 ms loop follows the node's wait in ``recv``; its
 ``handle`` time is reported apart (on a shared virtual machine it is several times the
 warm one: caches and the vCPU go cold while idle). The same frames through an
-uninstrumented ``EcuNode`` give the plain ``handle`` time beside it, so the timers' own cost
+uninstrumented shell give the plain ``handle`` time beside it, so the timers' own cost
 shows; a third pass under ``cProfile`` names the functions the time goes to (their shares
 are cProfile's, whose per-call overhead inflates small functions).
 
-The instruments are Python: a subclass of ``EcuNode`` and wrappers put in its attributes,
-which the mypyc build's native classes refuse. Where that build is in use, the profile runs
+The instruments are Python wrappers put in the node's attributes, which the mypyc build's
+native classes refuse. Where that build is in use, the profile runs
 in a fresh interpreter with it off (``ABS_BENCH_PURE=1``): it names where the time of the
 plain-Python node goes, and ``compiled_plain_handle_p50_us`` (the uninstrumented node, here,
 compiled) gives the node as it runs beside it.
@@ -56,9 +56,9 @@ import numpy as np
 
 import dbc
 from dbc import native
-from dbc.rawcan import encode_frame
+from ecu.bus_node import EcuNode
 from ecu.config import ecu_config
-from ecu.shell import EcuNode
+from ecu.shell import EcuShell
 from scenarios.reader import load
 from tools.analysis.timing import percentile
 
@@ -66,7 +66,7 @@ from .inputs import offline_inputs
 from .roundtrip import request_messages
 
 SCENARIO = "paper-fig5"
-SECTIONS = ("recv", "decode", "step", "encode", "message", "send", "other")
+SECTIONS = ("recv", "decode", "step", "encode", "send", "other")
 CHUNK = 20  # periods fed at a time
 _channels = itertools.count()
 
@@ -92,43 +92,41 @@ class _Timed:
         return getattr(self._target, name)
 
 
-class _ProfiledEcuNode(EcuNode):
-    """``EcuNode`` with ``_send``'s three calls timed apart."""
+class _CountedIO(_Timed):
+    """The shell's frame I/O with ``send_all`` timed as ``send`` and its frames counted."""
 
-    acc: Counter[str]
+    def __init__(self, io: Any, acc: Counter[str]) -> None:
+        super().__init__(io, acc, send_all="send")
+        timed_send_all = self.send_all
 
-    def _send(self, frame: Any) -> None:
-        clock = time.perf_counter_ns
-        sock = self.io.sock
-        t0 = clock()
-        arbitration_id, data = self.codec.encode(frame)
-        t1 = clock()
-        if sock is not None:
-            raw = encode_frame(arbitration_id, data)
-            t2 = clock()
-            sock.send(raw)
-        else:
-            msg = dbc.to_message(arbitration_id, data)
-            t2 = clock()
-            self.bus.send(msg)
-        t3 = clock()
-        acc = self.acc
-        acc["encode"] += t1 - t0
-        acc["message"] += t2 - t1
-        acc["send"] += t3 - t2
-        acc["frames_sent"] += 1
+        def send_all(frames: list[dbc.CanFrame]) -> None:
+            acc["frames_sent"] += len(frames)
+            timed_send_all(frames)
+
+        self.send_all = send_all  # type: ignore[method-assign]
+
+
+def _profiled_shell(cfg: Any, bus: can.BusABC, acc: Counter[str]) -> EcuShell:
+    """An ECU shell whose node's decode, step and encode, and whose sends, are timed into ``acc``."""
+    node = EcuNode(cfg, exit_on_stop=False)
+    node.rx = _Timed(node.rx, acc, receive="decode")  # type: ignore[assignment]
+    node.core = _Timed(node.core, acc, step="step")  # type: ignore[assignment]
+    node.codec = _Timed(node.codec, acc, encode="encode")  # type: ignore[assignment]
+    shell = EcuShell(node, bus)
+    shell.io = _CountedIO(shell.io, acc)  # type: ignore[assignment]
+    return shell
 
 
 class _UnderCProfile:
-    """A node whose ``handle_frame`` calls (and nothing else) run under ``cProfile``."""
+    """A shell whose ``handle`` calls (and nothing else) run under ``cProfile``."""
 
-    def __init__(self, node: EcuNode, prof: cProfile.Profile) -> None:
-        self.io = node.io
-        self._handle = node.handle_frame
+    def __init__(self, shell: EcuShell, prof: cProfile.Profile) -> None:
+        self.io = shell.io
+        self._handle = shell.handle
         self._prof = prof
 
-    def handle_frame(self, arbitration_id: int, data: bytes | bytearray, flags: int) -> None:
-        self._prof.runcall(self._handle, arbitration_id, data, flags)
+    def handle(self, frame: dbc.CanFrame) -> None:
+        self._prof.runcall(self._handle, frame)
 
 
 @dataclass(frozen=True)
@@ -165,7 +163,7 @@ def _buses(bus_kwargs: dict[str, str] | None) -> tuple[can.BusABC, can.BusABC]:
     return can.Bus(**kw), can.Bus(**kw)
 
 
-def _feed(node: EcuNode | _UnderCProfile, feeder: can.BusABC, periods: list[tuple[can.Message, can.Message]],
+def _feed(node: EcuShell | _UnderCProfile, feeder: can.BusABC, periods: list[tuple[can.Message, can.Message]],
           on_period: Callable[[int, int, int], None], wait_s: float) -> None:  # fmt: skip
     """Feed ``periods`` a chunk at a time, waiting ``wait_s`` for them to arrive; the node
     takes a chunk's frames back to back; ``on_period(k, recv_ns, handle_ns)`` after each."""
@@ -191,7 +189,7 @@ def _feed(node: EcuNode | _UnderCProfile, feeder: can.BusABC, periods: list[tupl
                 t1 = clock()
                 if f is None:
                     raise RuntimeError("the profile's feeder frames did not arrive")
-                node.handle_frame(f.arbitration_id, f.data, f.flags)
+                node.handle(f)
                 t2 = clock()
                 recv_ns += t1 - t0
                 handle_ns += t2 - t1
@@ -231,7 +229,7 @@ def profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int = 10
     plain_ns = np.zeros(len(frames), dtype=np.int64)
     node_bus, feeder = _buses(bus_kwargs)
     try:
-        plain = EcuNode(ecu_config(doc), node_bus, exit_on_stop=False)
+        plain = EcuShell(EcuNode(ecu_config(doc), exit_on_stop=False), node_bus)
         _feed(plain, feeder, frames, lambda k, r, h: plain_ns.__setitem__(k, h), wait_s)
     finally:
         node_bus.shutdown()
@@ -252,15 +250,12 @@ def _profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int, wa
 
     node_bus, feeder = _buses(bus_kwargs)
     try:
-        node = _ProfiledEcuNode(cfg, node_bus, exit_on_stop=False)
-        node.acc = acc
-        node.rx = _Timed(node.rx, acc, receive="decode")  # type: ignore[assignment]
-        node.core = _Timed(node.core, acc, step="step")  # type: ignore[assignment]
+        node = _profiled_shell(cfg, node_bus, acc)
 
         def profiled(k: int, recv_ns: int, h_ns: int) -> None:
             per["recv"][k], per["handle"][k] = recv_ns, h_ns
             timed = 0
-            for s in ("decode", "step", "encode", "message", "send"):
+            for s in ("decode", "step", "encode", "send"):
                 per[s][k] = acc[s]
                 timed += acc[s]
             per["other"][k] = max(0, h_ns - timed)
@@ -276,13 +271,13 @@ def _profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int, wa
     node_bus, feeder = _buses(bus_kwargs)
     prof = cProfile.Profile()
     try:
-        plain = EcuNode(cfg, node_bus, exit_on_stop=False)
+        plain = EcuShell(EcuNode(cfg, exit_on_stop=False), node_bus)
 
         def record(k: int, recv_ns: int, h_ns: int) -> None:
             plain_ns[k] = h_ns
 
         _feed(plain, feeder, frames, record, wait_s)
-        _feed(_UnderCProfile(EcuNode(cfg, node_bus, exit_on_stop=False), prof), feeder, frames,
+        _feed(_UnderCProfile(EcuShell(EcuNode(cfg, exit_on_stop=False), node_bus), prof), feeder, frames,
               lambda *a: None, wait_s)  # fmt: skip
     finally:
         node_bus.shutdown()

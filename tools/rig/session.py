@@ -23,7 +23,7 @@ import numpy as np
 import dbc
 from ecu.config import ecu_config
 from plant_emulator.config import plant_config
-from plant_emulator.node import RECORD_COLUMNS as PLANT_RECORD_COLUMNS
+from plant_emulator.record import COLUMNS as PLANT_RECORD_COLUMNS
 from scenarios.common import read_run
 from scenarios.faults import Fault, read_faults
 from scenarios.reader import Document

@@ -1,6 +1,6 @@
-"""Fault injection in the plant's I/O shell: what happens to the frames it sends.
+"""Fault injection in the plant node: what happens to the frames it sends.
 
-The pure plant computes the truth; this shell then drops, delays, duplicates, reorders,
+The pure plant computes the truth; the injector then drops, delays, duplicates, reorders,
 corrupts or falsifies the sensor frames of each period before they reach the bus, as a
 broken harness, sensor or gateway would (see ``scenarios.faults.KINDS``). Everything is
 decided by the period index and a seeded random stream, so a lockstep run with faults is
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import can
 import numpy as np
 
 import dbc
+from dbc import ERROR, CanFrame
 from scenarios.faults import FRAME_KINDS, Fault
 
 
@@ -22,7 +22,7 @@ class PeriodFrames(NamedTuple):
     """What leaves the plant in one period, and whether period k's WheelSpeed went out
     intact (if not, in lockstep there is no answer to wait for)."""
 
-    messages: list[can.Message]
+    frames: list[CanFrame]
     answerable: bool
 
 
@@ -34,9 +34,10 @@ class FaultInjector:
         self.period_s = period_s
         self.codec = dbc.get_codec()
         self.rng = np.random.default_rng(seed + 7919)  # its own stream: faults don't shift the sensor noise
-        self._held: list[tuple[int, can.Message]] = []  # (release period, frame) for delay and reorder
+        self._held: list[tuple[int, CanFrame]] = []  # (release period, frame) for delay and reorder
         self._stuck: dict[Fault, float] = {}
         self._frozen: dict[Fault, int] = {}
+        self._error_id = dbc.frame_id(dbc.WheelSpeed)  # error frames where the WheelSpeed would be
 
     def active(self, t_s: float) -> list[Fault]:
         return [f for f in self.faults if f.active(t_s)]
@@ -44,8 +45,8 @@ class FaultInjector:
     def silent(self, t_s: float) -> bool:
         return any(f.kind == "silence" for f in self.active(t_s))
 
-    def _msg(self, frame: dbc.Frame) -> can.Message:
-        return dbc.to_message(*self.codec.encode(frame))
+    def _frame(self, frame: dbc.Frame) -> CanFrame:
+        return CanFrame(*self.codec.encode(frame))
 
     def period(self, k: int, ref: dbc.VehicleSpeedRef, ws: dbc.WheelSpeed) -> PeriodFrames:
         """The frames to send in period k (ref, then wheel speed, then anything released)."""
@@ -69,27 +70,27 @@ class FaultInjector:
                 c = self._frozen.setdefault(f, ws.counter)
                 ws, ref = ws._replace(counter=c), ref._replace(counter=c)
                 answerable = answerable and first
-        ref_msg, ws_msg = self._msg(ref), self._msg(ws)
+        ref_f, ws_f = self._frame(ref), self._frame(ws)
         if "corrupt" in kinds:
             answerable = False
-            data = bytearray(ws_msg.data)
+            data = bytearray(ws_f.data)
             data[4] ^= 0x01  # a bit of the wheel speed, after the CRC was computed
-            ws_msg = dbc.to_message(ws_msg.arbitration_id, bytes(data))
-        out = [ref_msg]
+            ws_f = CanFrame(ws_f.arbitration_id, bytes(data))
+        out = [ref_f]
         if any(f.kind == "drop" and (f.arg >= 1.0 or self.rng.random() < f.arg) for f in active):
             answerable = False
         elif "delay" in kinds:
             d = int(max(f.arg for f in active if f.kind == "delay"))
-            self._held.append((k + d, ws_msg))
+            self._held.append((k + d, ws_f))
             answerable = False
         elif "reorder" in kinds:
-            self._held.append((k + 1, ws_msg))  # goes out after period k+1's frame
+            self._held.append((k + 1, ws_f))  # goes out after period k+1's frame
             answerable = False
         else:
-            out.append(ws_msg)
+            out.append(ws_f)
             if "duplicate" in kinds:
-                out.append(ws_msg)
+                out.append(ws_f)
         out.extend(released)
         if "error_frames" in kinds:
-            out.append(can.Message(arbitration_id=0x0B0, is_error_frame=True, is_extended_id=False, dlc=8, data=bytes(8)))
+            out.append(CanFrame(self._error_id, bytes(8), ERROR))
         return PeriodFrames(out, answerable)

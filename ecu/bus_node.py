@@ -1,0 +1,242 @@
+"""The ECU as a bus node, sans I/O: frames and the time in, frames and record rows out.
+
+``EcuNode.receive(frame, now_s)`` takes one received frame and returns the frames to send
+(``Reaction``). It owns no socket and reads no clock (the way h11 separates protocol from
+I/O), so the process over python-can (``ecu.shell``), the in-process lockstep run and the
+tests all drive this same object. Per frame:
+
+* ``VehicleSpeedRef`` is kept for the WheelSpeed of the same period (by seq);
+* ``WheelSpeed`` runs the ``Supervisor`` and one pure ``EcuCore.step``, and is answered by
+  one ``BrakeCmd`` with the same sequence number; every ``STATUS_EVERY`` periods
+  ``EcuStatus`` and ``EcuDiag`` follow;
+* ``BenchControl`` starts (its mode says whether time is the wall clock or the sequence),
+  stops or resets the node;
+* anything the bus contract refuses (DLC, E2E CRC and counter, range, unknown ID) is
+  counted per reason and never used.
+
+The driver calls ``answered(now_s)`` once the answer is out (the period's handling time,
+and in real time whether it missed its deadline) and ``timeout(now_s)`` when no frame came
+for ``timeout_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Final
+
+import dbc
+from dbc import ERROR, EXTENDED, REMOTE, CanFrame
+
+from . import record
+from .config import EcuConfig
+from .core import EcuInput, EcuMode, EcuOutput, EcuState
+from .supervisor import Supervisor, Verdict
+
+STATUS_EVERY: Final = 10  # EcuStatus and EcuDiag every 10 periods (10 ms at 1 ms)
+REF_SLOTS: Final = 16  # VehicleSpeedRef frames kept, by seq
+_BUS_MODE: Final = {m: dbc.EcuMode(int(m)) for m in EcuMode}  # the core's modes as the DBC's (no enum call per frame)
+_FALLBACK: Final = EcuMode.FALLBACK
+_PREDICT: Final = Verdict.PREDICT
+_RECOVERED: Final = Verdict.RECOVERED
+_SENSOR_OK: Final = dbc.SensorStatus.OK
+_START: Final = dbc.BenchCommand.START
+_STOP: Final = dbc.BenchCommand.STOP
+_RESET: Final = dbc.BenchCommand.RESET
+_LOCKSTEP: Final = dbc.BenchMode.LOCKSTEP
+NO_FRAMES: Final[list[CanFrame]] = []
+
+
+class Reaction:
+    """What one received frame gives: the frames to send now, and the period's record row
+    (None for any frame but an answered WheelSpeed; its ``handle_us`` is filled by ``answered``)."""
+
+    __slots__ = ("frames", "row")
+
+    def __init__(self, frames: list[CanFrame], row: list[float] | None) -> None:
+        self.frames, self.row = frames, row
+
+
+_NOTHING: Final = Reaction(NO_FRAMES, None)
+
+
+class EcuNode:
+    """The ECU on the bus, sans I/O (see the module doc)."""
+
+    def __init__(self, cfg: EcuConfig, *, exit_on_stop: bool = True) -> None:
+        self.cfg = cfg
+        self.core = cfg.core
+        self.r_w = cfg.core.p.r_w
+        self.codec = dbc.get_codec()
+        self.rx = self.codec.receiver(accept=(dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl))
+        self.timeout_s = cfg.wheel_speed_timeout_periods * cfg.period_s
+        self.exit_on_stop = exit_on_stop
+        # In lockstep (BenchControl START, mode LOCKSTEP) time is the frames' sequence, not
+        # the wall clock: a slow bus is no fault, so the wall-clock timeout and the deadline are off.
+        self.lockstep = False
+        self.state: EcuState | None = None
+        self.refs: list[dbc.VehicleSpeedRef | None] = [None] * REF_SLOTS  # by seq mod 16: a late WheelSpeed finds its own
+        veh = cfg.core.controller.p
+        # The wheel's largest possible acceleration: all the brake plus the best road.
+        a_max = (veh.T_max + veh.b2N.hi / veh.b3.lo * veh.mu_p_max) * veh.b3.hi
+        self.supervisor = Supervisor(a_max_radps2=a_max, period_s=cfg.period_s,
+                                     timeout_periods=cfg.wheel_speed_timeout_periods,
+                                     recovery_periods=cfg.recovery_periods)  # fmt: skip
+        self.memory = self.supervisor.memory
+        self.rejections: dict[str, int] = {}
+        self.rejected_total = 0
+        self.handled = 0
+        self.last_out: EcuOutput | None = None
+        self.tx_counter = 0  # BrakeCmd's own alive counter (E2E P2: one step per frame sent)
+        self.stop_requested = False
+        self._seq_last: int | None = None
+        self._seq_abs = 0  # the sequence unwrapped: t = seq_abs * T
+        self._t_last = 0.0
+        self._rx_s = 0.0  # when the WheelSpeed being answered was read
+        self._row: list[float] | None = None
+        self._deadline_s = cfg.period_s
+
+    # -- counters the node reports ----------------------------------------------------------
+
+    @property
+    def timeouts(self) -> int:
+        return self.supervisor.timeouts
+
+    @property
+    def late_periods(self) -> int:
+        return self.supervisor.late_periods
+
+    @property
+    def error_frames(self) -> int:
+        return self.supervisor.error_frames
+
+    @property
+    def fallback(self) -> bool:
+        return self.supervisor.fallback
+
+    def counters(self) -> dict[str, object]:
+        """End-of-run counts (the record's header and the process's last line)."""
+        s = self.supervisor
+        return {"rejections": dict(self.rejections), "timeouts": s.timeouts, "handled": self.handled,
+                "late_periods": s.late_periods, "error_frames": s.error_frames,
+                "fault_memory": self.memory.as_dict()}  # fmt: skip
+
+    # -- frames in --------------------------------------------------------------------------
+
+    def receive(self, frame: CanFrame, now_s: float) -> Reaction:
+        """One received frame at ``now_s`` (any monotonic clock, seconds)."""
+        flags = frame.flags
+        if flags & ERROR:
+            self.supervisor.error_frame(self._t_last)
+            return _NOTHING
+        if flags & REMOTE:
+            return _NOTHING
+        r = self.rx.receive(frame.arbitration_id, frame.data, bool(flags & EXTENDED))
+        if r is None:
+            return _NOTHING
+        if isinstance(r, dbc.WheelSpeed):
+            return self._on_wheel_speed(r, now_s)
+        if isinstance(r, dbc.VehicleSpeedRef):
+            self.refs[r.seq % REF_SLOTS] = r
+        elif isinstance(r, dbc.Rejected):
+            key = r.reason.name
+            self.rejections[key] = self.rejections.get(key, 0) + 1
+            self.rejected_total += 1
+            self.supervisor.rejected(r.reason, self._t_last)
+        elif isinstance(r, dbc.BenchControl):
+            self._on_bench_control(r)
+        return _NOTHING
+
+    def _on_bench_control(self, r: dbc.BenchControl) -> None:
+        if r.bench_command is _START:
+            self.lockstep = r.bench_mode is _LOCKSTEP
+        elif r.bench_command is _STOP and self.exit_on_stop:
+            self.stop_requested = True
+        elif r.bench_command is _RESET:
+            self.state, self._seq_last = None, None
+            self.rx.reset()
+            self.supervisor.reset()
+
+    def _period_time(self, seq: int) -> tuple[float, int]:
+        """t_k from the sequence number unwrapped across 65535 -> 0 (a restarted ECU joins a
+        running stop at the right time), and the periods skipped since the last frame."""
+        last = self._seq_last
+        if last is None:
+            self._seq_abs, gap = seq, 0
+        else:
+            step = dbc.seq_step(seq, last)
+            self._seq_abs += step
+            gap = step - 1 if step > 1 else 0
+        self._seq_last = seq
+        return self._seq_abs * self.cfg.period_s, gap
+
+    def _on_wheel_speed(self, ws: dbc.WheelSpeed, now_s: float) -> Reaction:
+        cfg = self.cfg
+        self._rx_s = now_s
+        ref = self.refs[ws.seq % REF_SLOTS]
+        if ref is not None and ref.seq != ws.seq:
+            ref = None  # that slot holds another period's reference
+        t, gap = self._period_time(ws.seq)
+        self._t_last = t
+        y = ws.wheel_speed_meas
+        sensor_ok = ws.sensor_status is _SENSOR_OK
+        last = self.last_out
+        sup = self.supervisor
+        verdict = sup.wheel_speed(t, gap, y, sensor_ok, last is not None and last.brake_torque_nm > 0.0)
+        if verdict is _RECOVERED:
+            self.state = None  # start afresh from the fresh measurements
+        if self.state is None:
+            self.state = cfg.initial_state(y)
+        elif gap > 0:
+            self.state = self.core.skip(self.state, min(gap, 1000))
+        v_ref = ref.vehicle_speed_ref_meas if ref is not None else None
+        # State feedback without this period's reference speed cannot control: fallback.
+        blind = v_ref is None and cfg.feedback == "state"
+        inp = EcuInput(y, sensor_ok, ws.brake_demand, v_ref, sup.fallback or blind, verdict is not _PREDICT, t)
+        self.state, out = self.core.step(self.state, inp)
+        codec = self.codec
+        frames = [CanFrame(*codec.encode(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq,
+                                                      out.brake_torque_nm, sup.fault_flags)))]  # fmt: skip
+        self.tx_counter = (self.tx_counter + 1) & 0xF
+        self.last_out = out
+        if self._seq_abs % STATUS_EVERY == 0:
+            self._status_frames(out.mode, frames)
+        self.handled += 1
+        row = record.row(ws.seq, t, inp, out, self.state, self.r_w, math.nan)
+        self._row = row
+        return Reaction(frames, row)
+
+    def answered(self, now_s: float) -> float:
+        """The answer to the last WheelSpeed went out at ``now_s``: its handling time [us]
+        (written into its row). In real time a period whose answer took longer than the
+        period itself is late: counted, DEADLINE_MISS raised, reported in EcuDiag."""
+        handle_s = now_s - self._rx_s
+        if handle_s > self._deadline_s and not self.lockstep:
+            self.supervisor.late(self._t_last)
+        handle_us = handle_s * 1e6
+        if self._row is not None:
+            self._row[-1] = handle_us
+            self._row = None
+        return handle_us
+
+    def timeout(self, now_s: float) -> list[CanFrame]:
+        """No frame for ``timeout_s`` (real time only): fallback, counter references resynchronised."""
+        if self.state is None or self.lockstep or not self.supervisor.timeout(self._t_last):
+            return NO_FRAMES
+        self.rx.reset(dbc.WheelSpeed)
+        self.rx.reset(dbc.VehicleSpeedRef)
+        frames: list[CanFrame] = []
+        self._status_frames(_FALLBACK, frames)
+        return frames
+
+    def _status_frames(self, mode: EcuMode, frames: list[CanFrame]) -> None:
+        codec, sup = self.codec, self.supervisor
+        out = self.last_out
+        if out is not None:
+            frames.append(CanFrame(*codec.encode(dbc.EcuStatus(
+                out.estimate.x1 * self.r_w, out.slip_est, out.slip_target, out.s, _BUS_MODE[mode],
+                sup.fault_flags, self.rejected_total & 0xFF))))  # fmt: skip
+        n = self.rejections.get
+        frames.append(CanFrame(*codec.encode(dbc.EcuDiag(
+            n("UNKNOWN_ID", 0) & 0xFF, n("WRONG_DLC", 0) & 0xFF, n("BAD_CRC", 0) & 0xFF,
+            n("REPEATED_COUNTER", 0) & 0xFF, n("SKIPPED_COUNTER", 0) & 0xFF, n("OUT_OF_RANGE", 0) & 0xFF,
+            sup.timeouts & 0xFF, sup.late_periods & 0xFF))))  # fmt: skip
