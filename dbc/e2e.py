@@ -16,23 +16,27 @@ cantools result, and tests compare the fast CRC with cantools on random payloads
 
 Receiver check: cantools only computes CRCs; the per-message counter state machine is
 ours (:func:`check_counter`, :class:`P2Checker`). It follows the statuses of AUTOSAR
-``E2E_P02Check`` with our stricter rule: a repeated or skipped counter is rejected
-(MaxDeltaCounter = 1, no OKSOMELOST), and so is the first frame after start or reset
-(INITIAL counts as not OK, as AUTOSAR's state-machine mapping does). The rule:
+``E2E_P02Check`` with our stricter rule for sequence errors: a repeated or skipped counter
+is rejected (MaxDeltaCounter = 1, no OKSOMELOST). The first good frame after start or
+:meth:`P2Checker.reset` gets status INITIAL and is accepted: the checker only classifies,
+and the codec's receiver (``dbc.codec.Receiver.receive``) accepts OK and INITIAL and
+rejects every other status, so the ECU can answer the plant's very first WheelSpeed and
+resynchronises at once after a timeout. The rule:
 
 * The *reference* is the counter of the last frame with a good CRC, whatever its verdict.
 * Good CRC, counter c, reference r: delta = (c - r) mod 16. delta 1: OK (accepted);
-  delta 0: REPEATED; delta 2..15: WRONGSEQUENCE. No reference yet: INITIAL. In every
-  case the reference becomes c.
+  delta 0: REPEATED; delta 2..15: WRONGSEQUENCE (both rejected). No reference yet:
+  INITIAL (accepted). In every case the reference becomes c.
 * Bad CRC (or wrong DLC, checked by the codec): the state is not touched.
 
 So after a rejection the next frame whose counter follows the last received one is
 accepted. Periods without accepted data: a duplicated frame costs 0 (only the
-duplicate is dropped); n lost or corrupted frames cost n + 1 (the first frame after the
-gap resynchronises and is rejected as WRONGSEQUENCE, the next one is accepted); start or
-reset costs 0 (the codec's receiver accepts INITIAL: the first frame sets the reference). A gap of exactly 16k frames is invisible to a counter, so the ECU must
-call :meth:`P2Checker.reset` when its own WheelSpeed timeout (shorter than 16 periods)
-fires.
+duplicate is dropped); n = 1..15 lost or corrupted frames in a row cost n + 1 (the first
+good frame after the gap is rejected, as WRONGSEQUENCE or, for n = 15, as REPEATED, and
+becomes the reference; the next one is accepted); start or reset costs 0 (the first frame, INITIAL,
+sets the reference and is accepted). A gap of exactly 16k frames is invisible to a
+counter, so the ECU must call :meth:`P2Checker.reset` when its own WheelSpeed timeout
+(shorter than 16 periods) fires.
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ class E2EStatus(enum.Enum):
     """Check result per received frame (names of AUTOSAR ``E2E_P02CheckStatusType``)."""
 
     OK = "OK"  # CRC good, counter = reference + 1: accepted
-    INITIAL = "INITIAL"  # CRC good, no reference yet (start or reset): reference taken, rejected
+    INITIAL = "INITIAL"  # CRC good, no reference yet (start or reset): reference taken, accepted by the receiver
     REPEATED = "REPEATED"  # CRC good, counter = reference: rejected
     WRONGSEQUENCE = "WRONGSEQUENCE"  # CRC good, counter skipped 1..14 values: rejected
     WRONGCRC = "WRONGCRC"  # CRC bad: rejected, state unchanged

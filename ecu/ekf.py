@@ -6,32 +6,16 @@ The continuous filter of eq. (32) is
     dP/dt     = F P + P F^T + Q - P H^T R^-1 H P,
 
 with x = (x1, x2) = (w_v, w_w) [rad/s], f + g u the nominal model of eq. (27)
-(``NominalModel.derivatives``), y = h(x) = x2 the measured wheel speed and, eq. (33):
+(``NominalModel.derivatives``), y = h(x) = x2, F = df/dx at x_hat (eq. 33,
+``NominalModel.jacobian``) and H = [0 1]. Here it runs as a predict/update pair once per
+ECU period T: the mean by RK4 on the nominal model, the covariance by
+P <- Phi P Phi^T + Q T with Phi = expm(F T) in closed form (``expm2``), and the scalar
+update in a closed form that keeps P symmetric positive definite. Q = diag(q11, q22)
+[(rad/s)^2/s], R [(rad/s)^2], P0 [(rad/s)^2]: see ``EkfParams``.
 
-    F = df/dx at x_hat (``NominalModel.jacobian``),   H = [0 1].
-
-Here it runs as the usual predict/update pair once per ECU period T:
-
-* predict: the mean is carried over T by RK4 on the nominal model (one step at road speeds,
-  where |tr F| T is about 0.1; more substeps when the wheel mode gets stiff at low speed, since
-  tr F ~ -b2N dmu/dlambda / x1). The covariance is carried by P <- Phi P Phi^T + Q T with
-  Phi = expm(F T) in closed form for 2x2 matrices (Cayley-Hamilton): exact for the
-  linearisation, never unstable where F is stable (a 2nd-order series I + F T + (F T)^2/2
-  grows for F T < -2, which happens below ~5 rad/s), and it costs about what the series
-  does. Q T is the first term of Van Loan's integral; the neglected terms are O(|F T|) ~ 5 %
-  of it at road speeds, less than anyone knows Q.
-* update: the scalar measurement y with noise variance R. With H = [0 1] the gain is
-  K = (P12, P22) / (P22 + R) and the covariance update has a closed form that keeps P
-  symmetric positive definite: det P+ = det P * R / (P22 + R) > 0.
-
-Symbols: Q = diag(q11, q22) the continuous process-noise intensities of eq. (31)
-[(rad/s)^2 / s]: they say how wrong the model's accelerations may be (q22 is dominated by
-b2N times the mu error, q11 by b1N times it); R the measurement-noise variance [(rad/s)^2];
-P0 the initial covariance [(rad/s)^2].
-
-What the filter cannot do (the paper's Fig. 7): the vehicle speed enters y only through
-slip and the mu curve. With the road's peak 0.8 and the model's 0.7 the filter explains the
-measured wheel deceleration by a wrong slip, so x2 is tracked and x1 keeps a steady error.
+The discretisation and why, the tuning, and what the filter cannot do (Fig. 7: a
+steady vehicle-speed error when the road's mu peak differs from the model's):
+docs/MODEL.md, section 3.1.
 
 Pure: the step takes an ``EkfState`` and returns a new one; plain floats only (the step runs
 once per 1 ms frame in pure Python).
@@ -59,7 +43,7 @@ class EkfState(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class EkfParams:
-    """Tuning of the EKF. Defaults fit the brief's car (b1N 32.7, b2N 1104 1/s^2, J_w 1 kg m^2)
+    """Tuning of the EKF. Defaults fit the shipped scenarios' car (b1N 32.7, b2N 1104 1/s^2, J_w 1 kg m^2)
     with a wheel-speed noise of about 0.1 rad/s.
 
     q11, q22: continuous process-noise intensities Q = diag(q11, q22) [(rad/s)^2/s].

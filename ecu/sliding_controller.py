@@ -6,26 +6,12 @@ u = T = T_e - T_b the wheel torque. Sliding variable (16): s = lambda - lambda_d
 Control (17)-(19), (25): u = b_hat^-1 (u_hat - k isat(s)), u_hat = -f_hat + d lambda_d/dt.
 Gain (20): k >= beta (F + eta) + (beta - 1) |u_hat|, |f - f_hat| <= F (App. A, A14-A15).
 
-Discrete at the ECU period T with zero-order hold. Three choices the paper leaves open:
-
-* The boundary layer with integral, (23)-(24). Inside |s| < phi the loop is
-  ds/dt = -(k/phi)(a s + b int s). We take a = 1, so that isat meets sgn(s) at the
-  layer's edge, and b = (k/phi) / (4 zeta^2), so the in-layer loop is a second-order
-  system with natural frequency (k/phi)/(2 zeta) and damping zeta (1: critical). The
-  integral is carried as its contribution z = int (k b/phi) s dt [1/s], integrated only
-  inside the layer and kept (frozen) outside it, so the torque is continuous at |s| = phi
-  and the integral's estimate of the model error survives a step of the target.
-* Discrete stability. With perfect cancellation and ZOH the in-layer loop is
-  s_{n+1} = s_n - T (k/phi) s_n - T z_n, z_{n+1} = z_n + T (k/phi)^2 / (4 zeta^2) s_n;
-  with zeta = 1 its poles are a double root at z = 1 - k T / (2 phi): no overshoot while
-  k T / phi <= 2, chattering beyond. App. A's k grows as 1/x1 and passes any such bound
-  at low speed, so k is limited to ``max_gain_kT_over_phi * phi / T`` (default 1: poles
-  at 0.5, margin for the model error); the step reports when the limit is active.
-* Anti-windup: z is frozen while the torque is saturated and s pushes further into
-  saturation (conditional integration). Outside the layer z is frozen too, except when it
-  holds the torque at a limit against s (the brake released while the slip is far above
-  its target, after the operating point moved): then it unwinds at the layer edge's rate,
-  so a stale integral cannot keep the brake off.
+Discrete at the ECU period T with zero-order hold. Three choices the paper leaves open,
+each explained in docs/MODEL.md, section 2: the boundary layer with integral (23)-(24),
+with a = 1 and b = (k/phi) / (4 zeta^2), the integral carried as its contribution z and
+frozen outside the layer (section 2.5); the discrete limit k <= max_gain_kT_over_phi *
+phi / T (section 2.6); anti-windup by conditional integration (section 2.7). App. A's
+bound F as implemented: section 2.4.
 """
 
 from __future__ import annotations

@@ -5,116 +5,19 @@ Eq. (36) with the one measurement y = x2 and the estimation error e2 = x2_hat - 
     dx1_hat/dt = F1(x_hat) - h1 e2 - k1 sw(e2)
     dx2_hat/dt = F2(x_hat) - h2 e2 - k2 sw(e2)
 
-F1, F2 the nominal model of eq. (27) at the estimate, h1, h2 the linear gains [1/s], k1, k2
-the switching gains [rad/s^2], sw = sat(e2 / phi) with a boundary width phi [rad/s]
-(phi = 0: sign, eq. 35).
+F1, F2 the nominal model of eq. (27) at the estimate, h1, h2 linear gains [1/s], k1, k2
+switching gains [rad/s^2], sw = sat(e2 / phi) with a boundary width phi [rad/s] (phi = 0:
+sign, eq. 35). By default the x1 injection is matched, h1 = -(b1N/b2N) h2 and
+k1 = -(b1N/b2N) k2, so that on the surface e2 = 0 (equivalent control, eq. 40) x1_hat
+integrates the true deceleration whatever the mu-model error. With ``adapt=True`` (default)
+a two-state Kalman correction of (x1_hat, road peak mu_p_hat) from the window-mean x2
+injection is added; its windows follow the slip and its noise model follows the window
+and the deceleration, so that sensor noise does not bias x1_hat. ``adapt=False`` is the
+paper's constant-gain (36). The injection is integrated implicitly (backward Euler in e2).
 
-Why the x1 estimate can be robust to the mu-model error, and what that costs
------------------------------------------------------------------------------
-Write the model error as d = mu_road(lambda) - mu_hat(lambda_hat). The errors obey
-
-    de1/dt = -b1N d - h1 e2 - k1 sw,    de2/dt = +b2N d - h2 e2 - k2 sw.
-
-With k2 > b2N |d| the x2 error slides on e2 = 0, where (Utkin's equivalent control, eq. 40)
-the x2 injection v = h2 e2 + k2 sw averages to v_eq = b2N d: the x2 loop *measures* the
-adhesion error. The x1 equation carries the same disturbance scaled by b1N / b2N, a ratio
-the ECU knows (N_w J_w / (M_v r_w^2)) however wrong its mu curve is. So the matched choice
-
-    h1 = -(b1N / b2N) h2,  k1 = -(b1N / b2N) k2      (default)
-
-gives, on the surface, de1/dt = -b1N d + (b1N/b2N) v_eq = 0: x1_hat integrates the true
-deceleration b1N mu_road, reconstructed from the wheel, and the mu-model error drops out.
-But the same cancellation removes every trace of x1 from the x1 equation: e1 is constant on
-the surface, so an initial error never decays (and its relative size grows as the car
-slows). Any other k1 leaves de1/dt = -c d with c = b1N + k1 b2N / k2, which does correct e1
-through the curve (d depends on lambda_hat, hence on x1_hat) but settles where
-mu_hat(lambda_hat) = mu_road(lambda): the EKF's biased point of Fig. 7, or no equilibrium at
-all once |mu_road| exceeds the model's peak (lambda = -0.2 on a 0.8 road against a 0.7 model).
-At the peak (dmu/dlambda = 0, held by the (B7) torque) x1 is not even locally observable
-(App. B). With constant gains one cannot have both robustness and convergence.
-
-What this module does (``adapt=True``, default)
------------------------------------------------
-Keep the matched injection (robust integration) and add the information the curve does
-carry: over a window of ``window`` to ``max_window`` periods (see "Sensor noise" below)
-the mean x2 injection, r = mean(v) / b2N, is the measured-minus-predicted adhesion. A
-two-state Kalman update of (x1_hat, mu_p_hat) -- the vehicle speed and the road's peak,
-which scales the nominal curve -- uses it with
-sensitivities H = (mu_p_hat/mu_pN dmu/dlambda dlambda/dx1, mu(lambda)/mu_pN). When slip
-moves (brake application, a change of target) the two columns differ and both are found;
-in steady slip only one combination is, the other is held, and the matched integration
-carries x1 meanwhile. A sudden change of adhesion at constant slip (an icy patch) is, to
-the filter, as well explained by a slower vehicle as by a worse road; physics says the
-road, so a residual far outside its predicted spread reopens the road-peak variance
-(``gate``). Each correction is a linearised (EKF) step on a concave curve; from far away
-it overshoots, so one step may move the slip estimate by at most ``max_slip_step``.
-In the paper's terms this is eq. (36) with k1, h1 matched plus a
-time-varying, covariance-scheduled addition to k1 -- and road identification, which the
-paper's conclusions ask for. The window mean, not each sample, is used because v is
-essentially the derivative of the measurement noise: its window sum telescopes to a
-difference of two x2_hat samples, so the mean's noise falls as 1 / (window length).
-
-``adapt=False`` gives the paper's constant-gain observer (36), with whatever h1, k1.
-
-Sensor noise: a second-order bias, and why the windows follow the slip
-----------------------------------------------------------------------
-With fixed 3 ms windows, 0.1 rad/s of wheel-speed noise made x1_hat drift up on snow and
-ice (+1.7 m/s in 15 s on ice; then the flat Burckhardt curve let x1_hat run past the
-model's peak, the believed slip went to -0.55, the controller released the brake and the
-car never stopped). Not from the mean residual (about 0), nor from P (bounded), nor from
-the clamps: from the product of two zero-mean fluctuations. The residual's noise is
-c (w_{j-1} - w_j), c = 1 / (n T b2N), w the x2 loop's noise at the window ends: each window
-shares an end with the last. The gain K_j is a function of the state and of the
-linearisation slip, and both carry the noise of that shared end (the last correction used
-r_{j-1}; x2m holds samples correlated with it; the slip controller turns it into torque).
-Summing by parts, sum_j K_j r_j = c sum_j w_j (K_{j+1} - K_j) + ends: every correction adds
-E[w_j dK_{j+1}] != 0. Steady slip amplifies it: only one combination of (x1, mu_p) is
-measured, the other's variance grows with q_x1, and K1 = (P11 H1 + P12 H2) / S is the small
-difference of two large terms -- on ice a slip fluctuation of 4e-4 (the noise of one 3 ms
-mean) swung K1 by +-50 %, corr(K1, r) ~ 0.8, a drift of 0.1-0.9 rad/s per second growing
-with P11, and faster towards standstill. Three changes remove it and leave the
-noise-free behaviour (Fig. 8, the transients) as it was:
-
-* The window stays open while the wheel stays on the slip line of the last correction,
-  |mean(x2_hat) - (1 + lambda_ref) x1_hat| <= ``speed_move``, up to ``max_window``. Those
-  periods are one operating point: they hold nothing new about x1, so merging them loses
-  nothing, while the telescoped noise falls as 1/n and so does the number of noisy gain
-  changes. It closes at ``window`` periods as soon as the wheel leaves the line (brake
-  application, a target step, ABS cycling: where the information is) or the mean residual
-  alone is beyond the gate (a change of road). The test is in wheel speed, not slip: slip
-  noise is sigma / x1, and a slip threshold would be crossed by noise alone at low speed,
-  where the bias is worst (H1 ~ 1/x1).
-* R = r_mu window / n: a long window counts as n / window short ones, so the information
-  per second, and with it the noise-free learning, does not depend on how windows are cut.
-* The x1 random walk scales with the deceleration, q = q_x1 + (decel_error b1N mu_hat)^2
-  x 1 s: the matched integration drifts by the error of b1N/b2N, b3 times the deceleration
-  it integrates, about twenty times (in std) less on ice than on dry asphalt; a constant q
-  let the unobservable variance -- the amplifier above -- grow on ice as fast as on dry.
-
-Each alone is not enough (measured): fixed windows with the scaled q still drift (1.5 m/s
-RMS on snow and ice); merged windows with a constant q and R scaled drift on ice; merged
-windows with R not scaled are fine in the loop but learn less from the tail of a
-transient (the paper's Fig. 8 with 0.05 rad/s noise: 2.2 % instead of 1.7 %). With all
-three, in the loop with 0.1 rad/s noise (four noise seeds): RMS v error at most 0.2 m/s
-on snow and ice, was 7.9 and 11.5 m/s.
-
-Limits (measured, see the tests and the report): x1 is learnt only while slip moves. If
-the brake goes on within a few ms (a fast slip controller with a large T_max), too little
-is seen and a 10 % start leaves a few % until the slip moves again. The curve is inverted
-on its stable branch: past the peak a falling force reads as less slip, so a wheel that
-locks drags x1 down with it. A curve of another shape (Burckhardt) biases x1 like mu_p.
-A long window that straddles a change of road is diluted: the first correction after the
-change may fall short of the gate and give part of the jump to x1 (0.5-0.7 % for Fig. 6's
-patch), the next ones, gated, go to mu_p.
-
-Discretisation
---------------
-The injection is integrated implicitly (backward Euler in e2, as Acary and Brogliato do for
-sliding modes): e2 at the end of the step solves e2 = a - T (h2 e2 + k2 sat(e2/phi)), where
-a is the error the model alone would leave. The map is monotone, solved in closed form, and
-stable for any h2 T, k2 T: no numerical chattering even with phi = 0, where the explicit
-(forward Euler) form chatters with amplitude k2 T (1.5 rad/s at 1 ms) and needs
-(h2 + k2/phi) T < 2. The model F1, F2 is explicit (it is bounded: |mu| <= mu_p).
+Why the matched injection, why the constant-gain observer cannot be both robust and
+convergent, the correction, its safeguards, the noise analysis with its measurements, the
+limits and the discretisation: docs/MODEL.md, section 3.2.
 
 Guards: below ``min_speed_radps`` (max of x1_hat and y) slip is undefined and the observer
 only follows the wheel; estimates are clamped to [0, ``max_speed_radps``]; a frame with a
@@ -154,7 +57,7 @@ class SlidingObserverState(NamedTuple):
 class SlidingObserverParams:
     """Gains of eq. (36) and of the road-adaptive correction.
 
-    Defaults were found for the brief's car (b1N 32.7, b2N 1104 1/s^2, b3 1/(kg m^2),
+    Defaults were found for the shipped scenarios' car (b1N 32.7, b2N 1104 1/s^2, b3 1/(kg m^2),
     v0 25 m/s, lambda_p 0.17-0.25, model peak 0.7 on a 0.8 road), T = 1 ms.
 
     h2 [1/s], k2 [rad/s^2]: the x2 loop. k2 must exceed b2N |mu error| (about 1100 x 0.4 for
@@ -162,7 +65,7 @@ class SlidingObserverParams:
     layer the loop is linear with bandwidth h2 + k2/phi = 475 1/s (the force measurement's
     bandwidth, vs. its noise).
     h1 [1/s], k1 [rad/s^2]: the x1 injection; None means matched, -(b1N/b2N) h2 and
-    -(b1N/b2N) k2 (see the module docstring).
+    -(b1N/b2N) k2 (see docs/MODEL.md, section 3.2).
     phi: boundary-layer width of sat [rad/s]; 0 means sign.
     period_s: the ECU period T [s].
     adapt: the road-adaptive correction of (x1, mu_p) on (True) or the paper's plain (36).
@@ -306,7 +209,7 @@ class SlidingObserver:
             if n >= p.window:
                 x2m = sum_x2 / n
                 # While the wheel stays on the slip line of the last correction the periods are
-                # one operating point: keep averaging (see the module docstring). Close when it
+                # one operating point: keep averaging (docs/MODEL.md, section 3.2). Close when it
                 # leaves the line (new information), when the mean residual alone is beyond
                 # the gate (the road changed), or at max_window.
                 if (

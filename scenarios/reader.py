@@ -131,7 +131,13 @@ def _normalise_unit(unit: str) -> str:
 
 
 class Section:
-    """One table of a scenario; each ``take_*`` reads one key and remembers it was known."""
+    """One table of a scenario, read key by key.
+
+    Each reader (``quantity``, ``number``, ``integer``, ``choice``, ``flag``, ``text``,
+    ``sub``, ``subtables``) reads one key, checks it and records the key as known, whether
+    or not the file sets it; ``done`` then refuses any key no reader asked for. Errors are
+    ``ScenarioError``s naming the file, the table and the key.
+    """
 
     def __init__(self, path: Path, name: str, raw: dict[str, Any]):
         self.path, self.name, self.raw = path, name, raw
@@ -152,14 +158,14 @@ class Section:
         return self.raw[key]
 
     def sub(self, key: str) -> "Section":
-        """A nested table (``[controller.model]``)."""
+        """A nested table (``[controller.model]``) as a Section; an empty one if the key is absent."""
         raw = self._get(key, {})
         if not isinstance(raw, dict):
             raise self.error(key, "must be a table")
         return Section(self.path, f"{self.name}.{key}", raw)
 
     def subtables(self, key: str) -> list["Section"]:
-        """A nested array of tables (``[[road.segment]]``)."""
+        """A nested array of tables (``[[road.segment]]``), each as a Section; [] if the key is absent."""
         raw = self._get(key, [])
         if not isinstance(raw, list) or not all(isinstance(r, dict) for r in raw):
             raise self.error(key, "must be an array of tables")
@@ -175,7 +181,15 @@ class Section:
         max: float | None = None,
         positive: bool = False,
     ) -> float:
-        """A physical number written ``"<value> <unit>"``, returned in SI (``unit`` names the SI unit)."""
+        """A physical number written ``"<value> <unit>"``, returned in SI.
+
+        ``unit`` names the quantity's SI unit, a key of ``UNITS``; the spelling in the file
+        must be one of that entry's (spaces count as ``*``). A bare number is refused
+        ("missing unit"). ``default=None`` makes the key required; otherwise an absent key
+        returns ``float(default)``, taken as already in SI and not range-checked. A value
+        read from the file must be finite and within ``min``/``max`` (after conversion),
+        and > 0 if ``positive``.
+        """
         raw = self._get(key, _REQUIRED if default is None else _DEFAULT)
         if raw is _DEFAULT:
             return float(default)
@@ -206,7 +220,12 @@ class Section:
         max: float | None = None,
         positive: bool = False,
     ) -> float:
-        """A dimensionless number (bare, no unit)."""
+        """A dimensionless number, written bare (an int or a float, not a bool or a string).
+
+        ``default=None`` makes the key required; otherwise an absent key returns
+        ``float(default)`` unchecked. A value from the file must be finite, within
+        ``min``/``max``, and > 0 if ``positive``.
+        """
         raw = self._get(key, _REQUIRED if default is None else _DEFAULT)
         if raw is _DEFAULT:
             return float(default)
@@ -215,6 +234,10 @@ class Section:
         return self._check(key, float(raw), raw, min, max, positive)
 
     def integer(self, key: str, default: int | None = None, *, min: int | None = None, max: int | None = None) -> int:
+        """A whole number written as a TOML integer (not a float or a bool), within ``min``/``max``.
+
+        ``default=None`` makes the key required; otherwise an absent key returns ``int(default)`` unchecked.
+        """
         raw = self._get(key, _REQUIRED if default is None else _DEFAULT)
         if raw is _DEFAULT:
             return int(default)  # type: ignore[arg-type]
@@ -224,6 +247,8 @@ class Section:
         return raw
 
     def choice(self, key: str, options: Iterable[str], default: str | None = None) -> str:
+        """One of ``options``; ``default=None`` makes the key required. An absent key gives
+        ``default``, which is checked against ``options`` like a value from the file."""
         options = tuple(options)
         raw = self._get(key, _REQUIRED if default is None else default)
         if raw not in options:
@@ -231,19 +256,22 @@ class Section:
         return raw
 
     def flag(self, key: str, default: bool) -> bool:
+        """A TOML boolean (true or false); ``default`` when the key is absent."""
         raw = self._get(key, default)
         if not isinstance(raw, bool):
             raise self.error(key, f"expected true or false, got {raw!r}")
         return raw
 
     def text(self, key: str, default: str = "") -> str:
+        """A string, returned as written; ``default`` (empty) when the key is absent."""
         raw = self._get(key, default)
         if not isinstance(raw, str):
             raise self.error(key, f"expected a string, got {raw!r}")
         return raw
 
     def done(self) -> None:
-        """Refuse any key that no ``take`` asked for: a typo must not pass silently."""
+        """Raise ``ScenarioError`` for a key of this table that no reader asked for (the
+        first in sorted order, with the known keys listed): a typo must not pass silently."""
         unknown = sorted(set(self.raw) - self._known)
         if unknown:
             raise self.error(unknown[0], f"unknown key (known: {', '.join(sorted(self._known)) or 'none'})")
