@@ -31,12 +31,12 @@ PURE_ENV = "ABS_BENCH_PURE"
 # period (the codec and E2E checks, both nodes' shells, the plant core, the ECU's
 # controller, observers and diagnostics, the in-process link).
 MODULES = (
-    "dbc/codec.py", "dbc/e2e.py", "dbc/rawcan.py",
-    "ecu/core.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/model.py", "ecu/observer.py", "ecu/shell.py",
-    "ecu/sliding_controller.py", "ecu/sliding_observer.py",
-    "plant_emulator/actuator.py", "plant_emulator/dynamics.py", "plant_emulator/plant.py", "plant_emulator/shell.py",
-    "plant_emulator/road.py", "plant_emulator/sensor.py", "plant_emulator/tyre.py",
-    "tools/sim/lockstep.py", "tools/sim/loopback.py",
+    "dbc/codec.py", "dbc/e2e.py", "dbc/rawcan.py", "dbc/sequence.py",
+    "ecu/bus_node.py", "ecu/core.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/model.py", "ecu/observer.py",
+    "ecu/record.py", "ecu/shell.py", "ecu/sliding_controller.py", "ecu/sliding_observer.py", "ecu/supervisor.py",
+    "plant_emulator/actuator.py", "plant_emulator/bus_node.py", "plant_emulator/dynamics.py", "plant_emulator/plant.py",
+    "plant_emulator/record.py", "plant_emulator/road.py", "plant_emulator/sensor.py", "plant_emulator/shell.py",
+    "plant_emulator/tyre.py", "tools/sim/lockstep.py",
 )  # fmt: skip
 
 

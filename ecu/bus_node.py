@@ -193,9 +193,9 @@ class EcuNode:
         blind = v_ref is None and cfg.feedback == "state"
         inp = EcuInput(y, sensor_ok, ws.brake_demand, v_ref, sup.fallback or blind, verdict is not _PREDICT, t)
         self.state, out = self.core.step(self.state, inp)
-        codec = self.codec
-        frames = [CanFrame(*codec.encode(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq,
-                                                      out.brake_torque_nm, sup.fault_flags)))]  # fmt: skip
+        fid, data = self.codec.encode(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq, out.brake_torque_nm,
+                                                   sup.fault_flags))  # fmt: skip
+        frames = [CanFrame(fid, data)]
         self.tx_counter = (self.tx_counter + 1) & 0xF
         self.last_out = out
         if self._seq_abs % STATUS_EVERY == 0:
@@ -232,11 +232,12 @@ class EcuNode:
         codec, sup = self.codec, self.supervisor
         out = self.last_out
         if out is not None:
-            frames.append(CanFrame(*codec.encode(dbc.EcuStatus(
-                out.estimate.x1 * self.r_w, out.slip_est, out.slip_target, out.s, _BUS_MODE[mode],
-                sup.fault_flags, self.rejected_total & 0xFF))))  # fmt: skip
+            fid, data = codec.encode(dbc.EcuStatus(out.estimate.x1 * self.r_w, out.slip_est, out.slip_target, out.s,
+                                                   _BUS_MODE[mode], sup.fault_flags, self.rejected_total & 0xFF))  # fmt: skip
+            frames.append(CanFrame(fid, data))
         n = self.rejections.get
-        frames.append(CanFrame(*codec.encode(dbc.EcuDiag(
-            n("UNKNOWN_ID", 0) & 0xFF, n("WRONG_DLC", 0) & 0xFF, n("BAD_CRC", 0) & 0xFF,
-            n("REPEATED_COUNTER", 0) & 0xFF, n("SKIPPED_COUNTER", 0) & 0xFF, n("OUT_OF_RANGE", 0) & 0xFF,
-            sup.timeouts & 0xFF, sup.late_periods & 0xFF))))  # fmt: skip
+        fid, data = codec.encode(dbc.EcuDiag(n("UNKNOWN_ID", 0) & 0xFF, n("WRONG_DLC", 0) & 0xFF, n("BAD_CRC", 0) & 0xFF,
+                                             n("REPEATED_COUNTER", 0) & 0xFF, n("SKIPPED_COUNTER", 0) & 0xFF,
+                                             n("OUT_OF_RANGE", 0) & 0xFF, sup.timeouts & 0xFF,
+                                             sup.late_periods & 0xFF))  # fmt: skip
+        frames.append(CanFrame(fid, data))

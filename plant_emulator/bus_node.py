@@ -159,7 +159,9 @@ class PlantNode:
         ws = dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm)
         if self.injector is None:
             codec = self.codec
-            return seq, [CanFrame(*codec.encode(ref)), CanFrame(*codec.encode(ws))]
+            ref_id, ref_data = codec.encode(ref)
+            ws_id, ws_data = codec.encode(ws)
+            return seq, [CanFrame(ref_id, ref_data), CanFrame(ws_id, ws_data)]
         frames = self.injector.period(k, ref, ws)
         self.answerable = frames.answerable
         return seq, frames.frames
@@ -194,8 +196,9 @@ class PlantNode:
         frames: list[CanFrame] = []
         if k % TRUTH_EVERY == 0 and not (self.injector is not None and self.injector.silent(plant.t(st))):
             r_w = self.cfg.vehicle.r_w
-            frames.append(CanFrame(*self.codec.encode(dbc.PlantTruth(r_w * st.x1, st.x2, plant.slip(st), res.mu_peak,
-                                                                     res.brake_mean_nm))))  # fmt: skip
+            fid, data = self.codec.encode(dbc.PlantTruth(r_w * st.x1, st.x2, plant.slip(st), res.mu_peak,
+                                                         res.brake_mean_nm))  # fmt: skip
+            frames.append(CanFrame(fid, data))
         c.periods += 1
         self._st = new
         self._cmds_before = self._cmds_received

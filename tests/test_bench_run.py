@@ -117,6 +117,7 @@ def test_exit_status_is_nonzero_when_a_node_failed(tmp_path):
     os.kill(ecu_pid, signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 1, stdout + stderr
+    assert (out / "summary.json").exists(), stdout + stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["node_status"]["abs-ecu"] == -signal.SIGKILL
     assert any("abs-ecu failed" in n for n in summary["notes"])

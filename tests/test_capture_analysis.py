@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from dbc import (DBC_PATH, BrakeCmd, EcuMode, EcuStatus, FaultFlag, PlantTruth, SensorStatus, WheelSpeed,
                  get_codec, to_message)  # fmt: skip
 from tools.analysis.capture_log import (CaptureError, capture_from_messages, check_capture, pair_answers,
-                                    read_capture, unwrap_seq)  # fmt: skip
+                                    read_capture)  # fmt: skip
 from tools.cli import main
 
 T0_S = 1_700_000_000.0  # absolute, as a socket's receive time is
@@ -217,6 +217,8 @@ def test_seq_wrap_65535_to_0_is_contiguous() -> None:
 
 
 def test_unwrap_seq_steps() -> None:
+    from dbc import unwrap as unwrap_seq
+
     assert unwrap_seq(np.array([65534, 65535, 0, 1, 1, 0])).tolist() == [65534, 65535, 65536, 65537, 65537, 65536]
 
 

@@ -28,10 +28,9 @@ from typing import Any
 import can
 import numpy as np
 
-from dbc import Codec, Frame, LayoutError, Rejected, Rejection, get_codec, load_database
+from dbc import SEQ_MODULO, Codec, Frame, LayoutError, Rejected, Rejection, get_codec, load_database, unwrap
 from tools.errors import BenchError
 
-SEQ_MODULO = 1 << 16  # WheelSpeed_Seq / BrakeCmd_Seq are 16-bit and wrap
 ACCEPTED = -1  # Capture.reason of a frame the codec decoded
 REASONS: tuple[Rejection, ...] = tuple(Rejection)  # Capture.reason indexes this
 # Periods this close to either end of the capture may have lost their partner to the
@@ -231,15 +230,33 @@ def _one_line(exc: BaseException) -> str:
 # --- sequence numbers and pairing ---------------------------------------------------------
 
 
-def unwrap_seq(seq: np.ndarray) -> np.ndarray:
-    """16-bit sequence numbers made monotonic across wraps: each step is taken as the
-    signed difference modulo 2**16, so 65535 -> 0 is +1 and a step back stays negative."""
-    seq = np.asarray(seq, dtype=np.int64)
-    if len(seq) == 0:
-        return seq
-    half = SEQ_MODULO // 2
-    step = (np.diff(seq) + half) % SEQ_MODULO - half
-    return seq[0] + np.concatenate(([0], np.cumsum(step)))
+def match_answers(req_pos: np.ndarray, req_seq: np.ndarray, ans_pos: np.ndarray, ans_seq: np.ndarray,
+                  n_frames: int) -> np.ndarray:  # fmt: skip
+    """The request each answer answers (index into the requests, -1 for none), vectorised.
+
+    Positions are capture indices in receive order (both ascending), seqs the raw 16-bit
+    values. An answer answers the newest request before it with the same seq value, which
+    is right across any number of wraps (a value recurs only 65536 periods later); a match
+    more than half the seq range behind the newest request is a stale seq, not an answer.
+    The one pairing rule of the bench: the capture checks, the latency tool and the
+    benchmark's round trips all pair through it.
+    """
+    req_seq = np.asarray(req_seq, dtype=np.int64)
+    ans_seq = np.asarray(ans_seq, dtype=np.int64)
+    # Sort requests by (seq value, position) in one int64 key; for each answer the key
+    # (its seq, its position) then lands just after the newest request it may answer.
+    stride = np.int64(n_frames + 1)
+    keys = req_seq * stride + req_pos
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    j = np.searchsorted(sorted_keys, ans_seq * stride + ans_pos, side="right") - 1
+    hit = j >= 0
+    hit[hit] = sorted_keys[j[hit]] // stride == ans_seq[hit]
+    answers = np.full(len(ans_pos), -1, dtype=np.int64)
+    answers[hit] = order[j[hit]]
+    newest = np.searchsorted(req_pos, ans_pos) - 1  # the newest request before each answer
+    answers[hit & (newest - answers >= SEQ_MODULO // 2)] = -1
+    return answers
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,24 +287,12 @@ def pair_answers(cap: Capture) -> Pairing:
     """Pair every WheelSpeed period with its BrakeCmds (vectorised; see :class:`Pairing`)."""
     ws_idx, ws_raw = cap.seq_numbers("WheelSpeed")
     bc_idx, bc_raw = cap.seq_numbers("BrakeCmd")
-    unwrapped = unwrap_seq(ws_raw)
+    unwrapped = unwrap(ws_raw)
     first = np.ones(len(unwrapped), dtype=bool)
     first[1:] = np.diff(unwrapped) != 0
     p_idx, p_raw, p_seq = ws_idx[first], ws_raw[first], unwrapped[first]
 
-    # Sort periods by (seq value, position) in one int64 key; for each BrakeCmd the key
-    # (its seq, its position) then lands just after the latest period it may answer.
-    stride = np.int64(len(cap) + 1)
-    keys = p_raw * stride + p_idx
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
-    j = np.searchsorted(sorted_keys, bc_raw * stride + bc_idx, side="right") - 1
-    hit = j >= 0
-    hit[hit] = sorted_keys[j[hit]] // stride == bc_raw[hit]
-    bc_period = np.full(len(bc_idx), -1, dtype=np.int64)
-    bc_period[hit] = order[j[hit]]
-    latest = np.searchsorted(p_idx, bc_idx) - 1  # the newest period before each BrakeCmd
-    bc_period[hit & (latest - bc_period >= SEQ_MODULO // 2)] = -1
+    bc_period = match_answers(p_idx, p_raw, bc_idx, bc_raw, len(cap))
 
     known = bc_period >= 0
     answers = np.bincount(bc_period[known], minlength=len(p_idx))
@@ -369,7 +374,7 @@ def seq_report(seq_raw: np.ndarray) -> SeqReport:
     """Contiguity of a stream of 16-bit sequence numbers in receive order."""
     if len(seq_raw) == 0:
         return SeqReport(0, None, None, 0, 0, 0, 0, 0)
-    u = unwrap_seq(seq_raw)
+    u = unwrap(seq_raw)
     step = np.diff(u)
     at = np.flatnonzero(step > 1)
     examples = tuple((int(seq_raw[i]), int(step[i] - 1)) for i in at[:MAX_EXAMPLES])

@@ -4,8 +4,8 @@
     python -m tools.benchmark.floor --interface remote --channel 127.0.0.1:PORT
 
 On socketcan the responder is a raw ``AF_CAN`` socket from the standard library (no
-python-can): it receives every frame and sends each WheelSpeed (0x0B0) back unchanged
-under 0x0A0. On the remote hub it is a python-can remote client that does the same with
+python-can): it receives every frame and sends each WheelSpeed back unchanged
+under BrakeCmd's identifier (both given on the command line, from the DBC). On the remote hub it is a python-can remote client that does the same with
 the received ``can.Message`` itself (no decode, no new message). It receives the
 VehicleSpeedRef frames too, as the other peers do, and only echoes WheelSpeed.
 
@@ -21,12 +21,10 @@ import struct
 import sys
 from typing import Any
 
-REQUEST_ID = 0x0B0
-ANSWER_ID = 0x0A0
 CAN_FRAME = struct.Struct("=IB3x8s")  # struct can_frame: id, dlc, pad, data
 
 
-def serve_raw(channel: str) -> None:
+def serve_raw(channel: str, request_id: int, answer_id: int) -> None:
     """Echo WheelSpeed on a raw AF_CAN socket until SIGTERM."""
     import socket
 
@@ -36,11 +34,11 @@ def serve_raw(channel: str) -> None:
     recv, send, unpack, pack = s.recv, s.send, CAN_FRAME.unpack, CAN_FRAME.pack
     while True:
         can_id, dlc, data = unpack(recv(CAN_FRAME.size))
-        if can_id == REQUEST_ID:
-            send(pack(ANSWER_ID, dlc, data))
+        if can_id == request_id:
+            send(pack(answer_id, dlc, data))
 
 
-def serve_remote(channel: str) -> None:
+def serve_remote(channel: str, request_id: int, answer_id: int) -> None:
     """Echo WheelSpeed as a python-can remote client until SIGTERM."""
     import can
 
@@ -50,22 +48,27 @@ def serve_remote(channel: str) -> None:
     try:
         while True:
             m = recv(1.0)
-            if m is not None and m.arbitration_id == REQUEST_ID:
-                m.arbitration_id = ANSWER_ID
+            if m is not None and m.arbitration_id == request_id:
+                m.arbitration_id = answer_id
                 send(m)
     finally:
         bus.shutdown()
 
 
 def argv(python: str, interface: str, channel: str) -> list[str]:
-    """The command line that starts this responder."""
-    return [python, "-m", "tools.benchmark.floor", "--interface", interface, "--channel", channel]
+    """The command line that starts this responder: WheelSpeed answered under BrakeCmd's ID."""
+    import dbc
+
+    ids = [str(dbc.frame_id(dbc.WheelSpeed)), str(dbc.frame_id(dbc.BrakeCmd))]
+    return [python, "-m", "tools.benchmark.floor", "--interface", interface, "--channel", channel, "--ids", *ids]
 
 
 def main(args: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.benchmark.floor", description=__doc__.splitlines()[0])
     p.add_argument("--interface", choices=("socketcan", "remote"), required=True)
     p.add_argument("--channel", required=True, help="vcan0, or HOST:PORT of the hub")
+    p.add_argument("--ids", nargs=2, type=int, required=True, metavar=("REQUEST", "ANSWER"),
+                   help="the identifier to answer and the one to answer under")
     a = p.parse_args(args)
 
     def stop(signum: int, frame: Any) -> None:
@@ -73,7 +76,7 @@ def main(args: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    (serve_raw if a.interface == "socketcan" else serve_remote)(a.channel)
+    (serve_raw if a.interface == "socketcan" else serve_remote)(a.channel, *a.ids)
     return 0
 
 

@@ -7,7 +7,7 @@ Jitter is the p99 of |period - 1 ms| between consecutive WheelSpeed frames as th
 sniffer stamped them (``tools.analysis.timing.message_cycle_stats``, the analysis ``abs-bench
 latency`` uses).
 
-cangen (can-utils) sends ``-n`` frames with ID 0x0B0 and a 1 ms gap on vcan0, sniffed and
+cangen (can-utils) sends ``-n`` frames with WheelSpeed's ID and a 1 ms gap on vcan0, sniffed and
 analysed the same way. It sleeps the gap after each frame instead of keeping a schedule,
 so its mean period is above 1 ms and that offset is part of its jitter, as it would be
 for any node that paces itself so.
@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import dbc
 from tools.analysis.capture_log import read_capture
 from tools.analysis.timing import CycleStats, message_cycle_stats
 from tools.rig.transport import Transport
@@ -37,7 +38,7 @@ CANGEN_FRAMES = 5000
 
 @dataclass(frozen=True)
 class Jitter:
-    """Cycle timing of one sender's 0x0B0 frames as the sniffer saw them."""
+    """Cycle timing of one sender's WheelSpeed frames as the sniffer saw them."""
 
     sender: str
     cycle: CycleStats
@@ -50,7 +51,7 @@ class Jitter:
 
 def wheel_speed_cycle(capture: Path, sender: str) -> CycleStats:
     cap = read_capture(capture)
-    t = cap.t_us[cap.arbitration_id == 0x0B0]
+    t = cap.t_us[cap.arbitration_id == dbc.frame_id(dbc.WheelSpeed)]
     return message_cycle_stats(t, NOMINAL_US, sender)
 
 
@@ -73,10 +74,10 @@ def cangen_reason(transport: Transport) -> str | None:
 
 
 def cangen(transport: Transport, out: Path, frames: int = CANGEN_FRAMES) -> Jitter:
-    """``cangen CHANNEL -g 1 -I 0B0 -L 8 -n FRAMES``, sniffed."""
+    """``cangen CHANNEL -g 1 -I <WheelSpeed's ID> -L 8 -n FRAMES``, sniffed."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "jitter-cangen.log"
-    cmd = ["cangen", transport.channel, "-g", "1", "-I", "0B0", "-L", "8", "-n", str(frames)]
+    cmd = ["cangen", transport.channel, "-g", "1", "-I", f"{dbc.frame_id(dbc.WheelSpeed):03X}", "-L", "8", "-n", str(frames)]
     with open_sniffer(path, transport):
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=frames * 0.01 + 60)
         time.sleep(0.1)

@@ -14,7 +14,7 @@ candump stamps them (on socketcan the kernel's receive timestamp; on the remote 
 hub's own time.time() when the frame entered its bus, which every client receives).
 Answers are paired by the 16-bit seq in bytes 2..3, where WheelSpeed_Seq and
 BrakeCmd_Seq both sit, and which the floor's raw echo carries back unchanged: one pairing
-for the three peers, none of which needs a valid CRC. Every answer goes out under BrakeCmd's identifier (0x0A0), the floor's too, so
+for the three peers, none of which needs a valid CRC. Every answer goes out under BrakeCmd's identifier, the floor's too, so
 all three have the same priority. The first ``warmup`` periods are sent but not counted.
 
 The suite runs the peers in rounds (floor, naive, ECU, floor, naive, ECU, ...), each peer
@@ -41,15 +41,15 @@ import numpy as np
 
 import dbc
 from tools.rig.session import NodeProcess
-from tools.analysis.capture_log import read_capture
+from tools.analysis.capture_log import match_answers, read_capture
 from tools.analysis.timing import ReactionStats
 from tools.rig.transport import Transport
 
 from .inputs import OfflineInputs
 from .sniffer import Sniffer, open_sniffer
 
-REQUEST_ID = 0x0B0  # WheelSpeed
-ANSWER_ID = 0x0A0  # BrakeCmd: the ECU's answer, and the ID the floor and the echo answer under
+REQUEST_ID = dbc.frame_id(dbc.WheelSpeed)
+ANSWER_ID = dbc.frame_id(dbc.BrakeCmd)  # the ECU's answer, and the ID the floor and the echo answer under
 PAUSE_S = 1e-3
 WARMUP = 50
 SETTLE_S = 0.2  # after the last answer, before the sniffer stops: its last frames arrive
@@ -77,34 +77,24 @@ class Pairs:
 
 def pair_by_seq(t_us: np.ndarray, ids: np.ndarray, seq: np.ndarray, *, skip: int = 0,
                 request_id: int = REQUEST_ID, answer_id: int = ANSWER_ID) -> Pairs:  # fmt: skip
-    """Pair each request with the first answer after it that carries its seq.
-
-    Frames are in receive order; a request supersedes an earlier one with the same seq
-    value (a wrap), so an answer pairs with the newest request of its seq. The first
-    ``skip`` requests (the warm-up) are paired but not counted.
-    """
-    latest: dict[int, int] = {}  # seq value -> index of its newest request
-    first_answer: list[int] = []  # per request: capture index of its first answer, or -1
-    req_index: list[int] = []
-    extra = unknown = 0
-    for i, (ident, s) in enumerate(zip(ids.tolist(), seq.tolist())):
-        if ident == request_id:
-            latest[s] = len(req_index)
-            req_index.append(i)
-            first_answer.append(-1)
-        elif ident == answer_id:
-            r = latest.get(s)
-            if r is None:
-                unknown += 1
-            elif first_answer[r] >= 0:
-                extra += 1
-            else:
-                first_answer[r] = i
-    req = np.asarray(req_index[skip:], dtype=np.int64)
-    ans = np.asarray(first_answer[skip:], dtype=np.int64)
+    """Pair each request with its first answer, by the bench's one pairing rule
+    (``tools.analysis.capture_log.match_answers``: an answer answers the newest request of
+    its seq). Frames are in receive order; no CRC is needed (the floor's echo has none).
+    The first ``skip`` requests (the warm-up) are paired but not counted."""
+    ids = np.asarray(ids)
+    req_pos = np.flatnonzero(ids == request_id)
+    ans_pos = np.flatnonzero(ids == answer_id)
+    seq = np.asarray(seq, dtype=np.int64)
+    answers = match_answers(req_pos, seq[req_pos], ans_pos, seq[ans_pos], len(ids))
+    known = answers >= 0
+    first_answer = np.full(len(req_pos), -1, dtype=np.int64)
+    answered_reqs, first = np.unique(answers[known], return_index=True)  # answers are in receive order
+    first_answer[answered_reqs] = ans_pos[known][first]
+    req, ans = req_pos[skip:], first_answer[skip:]
     ok = ans >= 0
-    reaction = (t_us[ans[ok]] - t_us[req[ok]]).astype(np.float64)
-    return Pairs(len(req), int(ok.sum()), extra, unknown, reaction)
+    reaction = (np.asarray(t_us)[ans[ok]] - np.asarray(t_us)[req[ok]]).astype(np.float64)
+    extra = int(np.count_nonzero(known)) - len(answered_reqs)
+    return Pairs(len(req), int(ok.sum()), extra, int(np.count_nonzero(~known)), reaction)
 
 
 def request_messages(inputs: OfflineInputs, n: int) -> list[tuple[can.Message, can.Message]]:

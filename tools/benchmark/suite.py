@@ -24,7 +24,7 @@ from scenarios.reader import load
 from tools.rig.session import READY_TIMEOUT_S
 from tools.rig.transport import Hub, Transport, vcan_present
 
-from . import echo, ecu_reaction, floor, jitter, lockstep, machine, sniffer, step_cost
+from . import echo, ecu_reaction, floor, jitter, lockstep_speed, machine, sniffer, step_cost
 from .frame_profile import profile
 from .inputs import offline_inputs
 from .roundtrip import WARMUP, RoundTrip, measure_peer, request_messages
@@ -176,8 +176,8 @@ def _lockstep(rec: _Recorder, out: Path, sizes: Sizes) -> None:
     else:
         doc = load(with_end_time(LOCKSTEP_SCENARIO, seconds, out / "lockstep"))
     results: dict[str, Any] = {}
-    for name, fn in (("cores", lambda: lockstep.cores(doc)), ("inprocess", lambda: lockstep.inprocess(doc)),
-                     ("inprocess_pure", lambda: lockstep.inprocess_pure(doc))):  # fmt: skip
+    for name, fn in (("cores", lambda: lockstep_speed.cores(doc)), ("inprocess", lambda: lockstep_speed.inprocess(doc)),
+                     ("inprocess_pure", lambda: lockstep_speed.inprocess_pure(doc))):  # fmt: skip
         r = rec.run(f"lockstep:{name}", fn)
         results[name] = r.to_dict() if r else None
     slow = _slow_start(rec)
@@ -194,9 +194,9 @@ def _lockstep(rec: _Recorder, out: Path, sizes: Sizes) -> None:
             continue
         where = out / f"lockstep-{name}"
         if slow:
-            r = rec.run(f"lockstep:{name}", lambda: lockstep.own_processes(doc, transport, where, slow))
+            r = rec.run(f"lockstep:{name}", lambda: lockstep_speed.own_processes(doc, transport, where, slow))
         else:
-            r = rec.run(f"lockstep:{name}", lambda: lockstep.processes(doc, transport, where))
+            r = rec.run(f"lockstep:{name}", lambda: lockstep_speed.processes(doc, transport, where))
         results[name] = r.to_dict() if r else None
     rec.results["lockstep"] = results
 

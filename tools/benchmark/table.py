@@ -12,6 +12,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import dbc
+
 # Targets (the lead's): ECU reaction p99 <= 5x the floor's and below the naive echo's;
 # one ECU step <= 20 us; lockstep in one process >= 50x real time; plant jitter p99
 # within 2x of cangen's.
@@ -129,7 +131,7 @@ def table(doc: dict[str, Any]) -> str:
     lines += ["", f"p99 ratios, this run: ECU / floor {_fmt(doc['ecu_over_floor_p99'], '.2f')}x, "
                   f"ECU / naive {_fmt(doc['ecu_over_naive_p99'], '.2f')}x", ""]  # fmt: skip
 
-    lines += ["| cycle of 0x0B0 at 1 ms [us] | frames | mean period | jitter p99 | jitter max | gaps |",
+    lines += [f"| cycle of WheelSpeed (0x{dbc.frame_id(dbc.WheelSpeed):03X}) at 1 ms [us] | frames | mean period | jitter p99 | jitter max | gaps |",
               "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
     for key, label in (("plant", "abs-plant --mode realtime (with abs-ecu)"), ("cangen", "cangen -g 1")):
         j = _get(doc, "jitter", key)

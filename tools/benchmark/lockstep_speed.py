@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import dbc
 from dbc import native
 from scenarios.common import read_run
 from scenarios.reader import Document
@@ -92,7 +93,7 @@ def inprocess(doc: Document, repeats: int = 5, transport: str = "inprocess") -> 
 
 def inprocess_pure(doc: Document, repeats: int = 5) -> Lockstep:
     """``inprocess`` in a fresh interpreter with the mypyc build off (``ABS_BENCH_PURE=1``)."""
-    code = ("import json, sys; from scenarios.reader import load; from tools.benchmark.lockstep import inprocess; "
+    code = ("import json, sys; from scenarios.reader import load; from tools.benchmark.lockstep_speed import inprocess; "
             f"print(json.dumps(inprocess(load(sys.argv[1]), {repeats}, 'inprocess_pure').to_dict()))")  # fmt: skip
     env = {**os.environ, native.PURE_ENV: "1"}
     done = subprocess.run([sys.executable, "-c", code, str(doc.path)], capture_output=True, text=True, env=env,
@@ -124,7 +125,7 @@ def own_processes(doc: Document, transport: Transport, out: Path, why: str) -> L
 
 def _from_capture(doc: Document, path: Path, what: str, transport: Transport, total_s: float, note: str) -> Lockstep:
     cap = read_capture(path)
-    ws = cap.t_s[cap.arbitration_id == 0x0B0]
-    bc = cap.t_s[cap.arbitration_id == 0x0A0]
+    ws = cap.t_s[cap.arbitration_id == dbc.frame_id(dbc.WheelSpeed)]
+    bc = cap.t_s[cap.arbitration_id == dbc.frame_id(dbc.BrakeCmd)]
     wall = float(bc[-1] - ws[0]) if len(ws) and len(bc) else float("nan")
     return Lockstep.of(transport.interface, what, len(ws), wall, read_run(doc).period_s, total_wall_s=total_s, note=note)
