@@ -85,30 +85,36 @@ class Document:
 
     path: Path
     data: dict[str, Any]
+    overrides: tuple[str, ...] = ()  # keys set by --set (scenarios.overrides), named in messages
 
     @property
     def name(self) -> str:
         return self.path.stem
+
+    @property
+    def where(self) -> str:
+        """The file, and the command-line overrides on it, as error messages name them."""
+        return str(self.path) if not self.overrides else f"{self.path} (--set {', '.join(self.overrides)})"
 
     def with_values(self, section: str, **values: Any) -> "Document":
         """A copy with keys of one section set (as a scenario file would spell them); for
         sweeps over built-in scenarios. The path stays, so messages still name the file."""
         data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.data.items()}
         data[section] = {**data.get(section, {}), **values}
-        return Document(self.path, data)
+        return Document(self.path, data, self.overrides)
 
     def section(self, name: str) -> "Section":
         raw = self.data.get(name, {})
         if not isinstance(raw, dict):
-            raise ScenarioError(f"{self.path}: [{name}]: must be a table")
-        return Section(self.path, name, raw)
+            raise ScenarioError(f"{self.where}: [{name}]: must be a table")
+        return Section(self.where, name, raw)
 
     def tables(self, name: str) -> list["Section"]:
         """An array of tables (``[[name]]``), each as a Section."""
         raw = self.data.get(name, [])
         if not isinstance(raw, list) or not all(isinstance(r, dict) for r in raw):
-            raise ScenarioError(f"{self.path}: [[{name}]]: must be an array of tables")
-        return [Section(self.path, f"{name}[{i}]", r) for i, r in enumerate(raw)]
+            raise ScenarioError(f"{self.where}: [[{name}]]: must be an array of tables")
+        return [Section(self.where, f"{name}[{i}]", r) for i, r in enumerate(raw)]
 
 
 def load(name_or_path: str | Path) -> Document:
@@ -139,7 +145,7 @@ class Section:
     ``ScenarioError``s naming the file, the table and the key.
     """
 
-    def __init__(self, path: Path, name: str, raw: dict[str, Any]):
+    def __init__(self, path: Path | str, name: str, raw: dict[str, Any]):
         self.path, self.name, self.raw = path, name, raw
         self._known: set[str] = set()
 

@@ -349,7 +349,7 @@ class CaptureReport:
     frames: int
     duration_s: float
     counts: dict[str, int]  # frames per DBC message, decoded or not
-    unknown_ids: dict[str, int]  # "0x123" (standard) or "0x0000ABCD" (extended) -> frames
+    unknown_ids: dict[str, int]  # identifier as candump writes it (3 hex digits standard, 8 extended) -> frames
     rejections: dict[str, dict[str, int]]  # message -> Rejection name -> frames
     error_frames: int
     seq: SeqReport
