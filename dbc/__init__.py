@@ -4,10 +4,6 @@ Both nodes (``ecu`` and ``plant_emulator``) import this package and never each o
 See ``dbc/README.md`` for the message table, the E2E data IDs and the rejection rules.
 """
 
-from .native import use_compiled
-
-__path__ = use_compiled(__name__, __path__)  # the mypyc build, when fresh (dbc/native.py)
-
 from .bus import BusOpenError, open_bus
 from .record import RowRecorder, read_record
 from .codec import (

@@ -13,6 +13,7 @@ import importlib
 import sys
 
 from scenarios.reader import ScenarioError
+from tools import native
 from tools.errors import BenchError
 
 COMMANDS = ("sim", "report", "run", "decode", "plot", "latency", "bench", "soak", "observability", "vcan")
@@ -33,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if (rc := native.check()) is not None:  # a stale mypyc build says so, in one line
+        return rc
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

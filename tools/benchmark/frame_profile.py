@@ -40,7 +40,6 @@ from __future__ import annotations
 import cProfile
 import itertools
 import json
-import os
 import pstats
 import select
 import subprocess
@@ -55,11 +54,11 @@ import can
 import numpy as np
 
 import dbc
-from dbc import native
 from dbc.rawcan import encode_frame
 from ecu.config import ecu_config
 from ecu.shell import EcuNode
 from scenarios.reader import load
+from tools import native
 from tools.latency import percentile
 
 from .inputs import offline_inputs
@@ -150,7 +149,7 @@ class FrameProfile:
     frames_sent_per_period: float
     wait_s: float
     hot_functions: list[dict[str, Any]]  # cProfile of the plain node: the top functions by own time
-    build: str = ""  # the build the sections were measured on (dbc/native.py's status)
+    build: str = ""  # the build the sections were measured on (tools/native.py's status)
     compiled_plain_handle_p50_us: float | None = None  # the uninstrumented node in the mypyc build, if used
 
     def to_dict(self) -> dict[str, Any]:
@@ -222,7 +221,7 @@ def profile(bus_kwargs: dict[str, str] | None, transport: str, periods: int = 10
     code = ("import json, sys; from tools.benchmark.frame_profile import profile; "
             "print(json.dumps(profile(*json.loads(sys.argv[1])).to_dict()))")  # fmt: skip
     done = subprocess.run([sys.executable, "-c", code, args], capture_output=True, text=True, timeout=900,
-                          env={**os.environ, native.PURE_ENV: "1"}, check=False)  # fmt: skip
+                          env=native.plain_env(), check=False)  # fmt: skip
     if done.returncode != 0:
         raise RuntimeError(f"the plain-Python profile failed: {(done.stderr.strip().splitlines() or ['?'])[-1]}")
     pure = FrameProfile(**json.loads(done.stdout.strip().splitlines()[-1]))

@@ -5,7 +5,7 @@
 * ``inprocess``: both node shells in one thread over the in-process link
   (``tools.inprocess.run_lockstep``): the target's "one process";
 * ``inprocess_pure``: the same in a fresh process with ``ABS_BENCH_PURE=1``, the plain
-  Python sources without the mypyc build (``dbc/native.py``), beside it in the same run;
+  Python sources without the mypyc build (``tools/native.py``), beside it in the same run;
 * ``remote`` / ``socketcan``: ``abs-bench run --mode lockstep`` with the two nodes as
   processes (``tools.bench_run.run_bench``). Its speed is taken from its capture, first
   WheelSpeed to last BrakeCmd, so the processes' start and the result files are not in it;
@@ -22,7 +22,6 @@ beside it (``median_wall_s``).
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -31,9 +30,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from dbc import native
 from scenarios.common import read_run
 from scenarios.reader import Document
+from tools import native
 from tools.bench_run import run_bench
 from tools.capture_analysis import read_capture
 from tools.inprocess import run_lockstep
@@ -94,7 +93,7 @@ def inprocess_pure(doc: Document, repeats: int = 5) -> Lockstep:
     """``inprocess`` in a fresh interpreter with the mypyc build off (``ABS_BENCH_PURE=1``)."""
     code = ("import json, sys; from scenarios.reader import load; from tools.benchmark.lockstep import inprocess; "
             f"print(json.dumps(inprocess(load(sys.argv[1]), {repeats}, 'inprocess_pure').to_dict()))")  # fmt: skip
-    env = {**os.environ, native.PURE_ENV: "1"}
+    env = native.plain_env()
     done = subprocess.run([sys.executable, "-c", code, str(doc.path)], capture_output=True, text=True, env=env,
                           timeout=600, check=False)  # fmt: skip
     if done.returncode != 0:

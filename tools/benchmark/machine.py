@@ -7,7 +7,7 @@ import platform
 from pathlib import Path
 from typing import Any
 
-from dbc import native
+from tools import native
 from tools.vcan_vm.initscript import JOB_PARAM
 
 
@@ -51,5 +51,5 @@ def describe() -> dict[str, Any]:
         "load_average_1_5_15": load_average(),
         "python_can": can.__version__,
         "cantools": cantools.__version__,
-        "native_build": native.status()[1],  # the mypyc build of the hot modules (dbc/native.py)
+        "native_build": native.status()[1],  # the mypyc build of the hot modules (tools/native.py)
     }
