@@ -2,6 +2,10 @@
 
 Elsewhere it is skipped, with one line saying why, unless ``ABS_BENCH_REQUIRE_VCAN=1``
 (CI, and ``make test-vcan`` in the QEMU guest): then a test that cannot run is a failure.
+
+At the session's start, the mypyc build (``tools/native.py``): a stale one is one warning
+line; under ``ABS_BENCH_REQUIRE_NATIVE=1`` a missing or stale one, and under
+``ABS_BENCH_PURE=1`` a compiled module, ends the session with one line.
 """
 
 from __future__ import annotations
@@ -10,6 +14,8 @@ import os
 import shutil
 
 import pytest
+
+from tools import native
 
 REQUIRE_ENV = "ABS_BENCH_REQUIRE_VCAN"
 CAN_UTILS = ("candump", "cansend", "cangen", "canplayer")
@@ -27,6 +33,17 @@ def vcan_missing() -> str | None:
     if missing:
         return f"can-utils not installed ({', '.join(missing)} missing): apt-get install can-utils"
     return None
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    line, fatal = native.verdict(native.survey())
+    if line is None:
+        return
+    if fatal:
+        raise pytest.UsageError(line)  # one line, exit status 4; pytest.exit prints it twice
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:  # not captured, unlike a print here
+        reporter.write_line(f"warning: {line}", yellow=True)
 
 
 @pytest.hookimpl(tryfirst=True)  # before the module's fixtures start any process
