@@ -23,7 +23,16 @@ VCAN_WHERE = $(PY) -c 'from tools import vcan_vm as v; up, why = v.vcan0_status(
 PYTEST_RC = rc=$$?; if [ $$rc -eq 5 ]; then echo "$@: pytest collected no tests"; \
 	[ "$$ABS_BENCH_REQUIRE_VCAN" = 1 ] && [ "$@" = test-vcan ] || rc=0; fi; exit $$rc
 
-# Run again with ABS_BENCH_PURE=1: the modules that make native compiles, as plain Python.
+# The mypyc build (setup.py): the sources tools/native.py's MODULES names (read without
+# importing the project), their packages, and the stamp that makes `make native` a no-op
+# while they are unchanged.
+NATIVE_SRCS := $(shell $(PYTHON) -c 'import runpy; print(*runpy.run_path("tools/native.py")["MODULES"])')
+NATIVE_PKGS := $(sort $(foreach m,$(NATIVE_SRCS),$(firstword $(subst /, ,$(m)))))
+NATIVE_STAMP := build/native.stamp
+# Run again as plain Python: the modules that make native compiles. `tools.native --plain`
+# puts a copy of their packages without the extension modules first on PYTHONPATH;
+# --import-mode=append keeps pytest from putting the checkout, build and all, before it.
+PLAIN := $(PY) -m tools.native --plain -- $(PY) -m pytest --import-mode=append
 PURE_TESTS := tests/test_native.py tests/test_rawcan.py tests/test_nodes.py tests/test_plant.py tests/test_controller.py tests/test_codec.py tests/test_e2e.py tests/test_sliding_observer.py tests/test_ekf.py
 
 .PHONY: demo test test-fast test-vcan venv native clean
@@ -36,9 +45,18 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test,native]'
 	touch $(STAMP)
 
-# The hot modules compiled with mypyc into build/native (dbc/native.py); a no-op while fresh.
-native: $(STAMP)
-	$(PY) tools/native_build.py
+native: $(NATIVE_STAMP)
+
+# The hot modules compiled with mypyc in place, beside their sources, where the editable
+# install imports them (an extension module wins over the .py beside it). The old ones go
+# first: a module dropped from MODULES must not keep loading its old build, and a running
+# process keeps its unlinked file instead of seeing it overwritten. The venv's mypy (the
+# `native` extra) compiles, not an isolated build env's (see setup.py): no second download.
+$(NATIVE_STAMP): $(STAMP) setup.py tools/native.py $(NATIVE_SRCS)
+	@find $(NATIVE_PKGS) -name '*.so' -delete; rm -f tools/native_manifest.json
+	ABS_BENCH_MYPYC=1 $(PY) setup.py --quiet build_ext --inplace
+	@echo "native: $$($(PY) -m tools.native | tail -n 1)"
+	@mkdir -p $(@D) && touch $@
 
 demo: native
 	$(VENV)/bin/abs-bench run --scenario $(SCENARIO) --out $(OUT)
@@ -47,7 +65,7 @@ demo: native
 # the nodes and cores, then the vcan tests wherever they can run.
 test: native
 	$(PY) -m pytest -m "not vcan" $(PYTEST_ARGS); $(PYTEST_RC)
-	ABS_BENCH_PURE=1 $(PY) -m pytest -q -m "not vcan and not slow" $(PURE_TESTS) $(PYTEST_ARGS); $(PYTEST_RC)
+	$(PLAIN) -q -m "not vcan and not slow" $(PURE_TESTS) $(PYTEST_ARGS); $(PYTEST_RC)
 	@$(MAKE) --no-print-directory test-vcan
 
 test-vcan: native
@@ -68,3 +86,4 @@ test-fast: native
 
 clean:
 	rm -rf out .pytest_cache build
+	find $(NATIVE_PKGS) -name '*.so' -delete; rm -f tools/native_manifest.json
