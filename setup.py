@@ -13,8 +13,9 @@ load the very modules being compiled.
 
 mypy is a build requirement only with the switch: ``setup_requires`` is what setuptools'
 PEP 517 backend answers to ``get_requires_for_build_wheel``, so an isolated ``pip install .``
-fetches mypy only when it compiles, and a plain install does not pay for it (mypy and its
-dependencies are some 15 MB to fetch and install into every isolated build env). The
+fetches mypy only when it compiles, and a plain install does not pay for it (in
+``[build-system] requires``, mypy and its dependencies, 68 MB installed, would go into every
+isolated build env: 5 s here from a local index, a 4 s plain build made 9 s). The
 Makefile instead builds with the venv's own mypy (the ``native`` extra): no second copy,
 and the same mypy that type-checks the code compiles it.
 """
@@ -61,18 +62,16 @@ class BuildNative(build_ext):
         except ImportError:
             sys.exit(f"setup.py: error: {native.MYPYC_ENV}=1 needs mypy (with mypyc) in the build environment: "
                      "pip install mypy, or let pip's isolated build fetch it")  # fmt: skip
-        build_base = self.get_finalized_command("build").build_base
-        cwd = os.getcwd()
-        os.chdir(ROOT)  # mypyc names the modules after the paths, relative to the project root
-        try:
-            exts = mypycify(["--ignore-missing-imports", *native.MODULES], opt_level=OPT_LEVEL,
-                            group_name=native.GROUP, target_dir=str(ROOT / build_base / "mypyc"))  # fmt: skip
-        finally:
-            os.chdir(cwd)
+        if Path.cwd().resolve() != ROOT:
+            sys.exit(f"setup.py: error: run from {ROOT}: mypyc names the modules after their relative paths")
+        # Relative paths: setuptools refuses absolute ones in the sources it records (egg-info).
+        target = os.path.join(self.get_finalized_command("build").build_base, "mypyc")
+        exts = mypycify(["--ignore-missing-imports", *native.MODULES], opt_level=OPT_LEVEL, group_name=native.GROUP,
+                        target_dir=target)  # fmt: skip
         self.distribution.ext_modules = self.extensions = exts
         super().finalize_options()
         if self.parallel is None:
-            self.parallel = os.cpu_count() or 1  # the group's C files compile side by side
+            self.parallel = os.cpu_count() or 1  # the modules' small shims beside the group's library
 
     def run(self) -> None:
         super().run()
