@@ -98,18 +98,20 @@ def read_manifest(path: Path | None = None) -> dict[str, Any] | None:
 
 
 def locate(name: str) -> str | None:
-    """The file ``import name`` loads (imports its parent packages, as import would).
+    """The file ``import name`` loads, found without importing (running) any package.
 
-    Asked of the path finder, not of ``sys.modules``: a module that mypyc's shared library
+    The top-level package is found as import finds it (the editable install's finder, or
+    sys.path), the module by the path finder in the folders below it: the packages keep
+    their plain ``__path__``. Not from ``sys.modules``: a module that mypyc's shared library
     imported first gets a ``__file__`` and ``__spec__.origin`` beside that library (here
     ``tools/dbc/e2e...so``), which is no file at all."""
-    parent, _, last = name.rpartition(".")
+    top, *rest = name.split(".")
     try:
-        if not parent:
-            spec = importlib.util.find_spec(name)
-        else:
-            spec = importlib.machinery.PathFinder.find_spec(last, list(importlib.import_module(parent).__path__))
-    except (ImportError, AttributeError, ValueError):
+        spec = importlib.util.find_spec(top)
+        if spec is not None and rest:
+            folders = [os.path.join(p, *rest[:-1]) for p in spec.submodule_search_locations or ()]
+            spec = importlib.machinery.PathFinder.find_spec(rest[-1], folders)
+    except (ImportError, ValueError):
         return None
     return spec.origin if spec is not None else None
 
