@@ -29,6 +29,9 @@ PYTEST_RC = rc=$$?; if [ $$rc -eq 5 ]; then echo "$@: pytest collected no tests"
 NATIVE_SRCS := $(shell $(PYTHON) -c 'import runpy; print(*runpy.run_path("tools/native.py")["MODULES"])')
 NATIVE_PKGS := $(sort $(foreach m,$(NATIVE_SRCS),$(firstword $(subst /, ,$(m)))))
 NATIVE_STAMP := build/native.stamp
+# Removes the in-place build; never a bare `find`, which would search . (and .venv) instead.
+NATIVE_CLEAN = find $(or $(NATIVE_PKGS),$(error cannot read MODULES from tools/native.py with $(PYTHON))) \
+	-name '*.so' -delete; rm -f tools/native_manifest.json
 # Run again as plain Python: the modules that make native compiles. `tools.native --plain`
 # puts a copy of their packages without the extension modules first on PYTHONPATH;
 # --import-mode=append keeps pytest from putting the checkout, build and all, before it.
@@ -53,7 +56,7 @@ native: $(NATIVE_STAMP)
 # process keeps its unlinked file instead of seeing it overwritten. The venv's mypy (the
 # `native` extra) compiles, not an isolated build env's (see setup.py): no second download.
 $(NATIVE_STAMP): $(STAMP) setup.py tools/native.py $(NATIVE_SRCS)
-	@find $(NATIVE_PKGS) -name '*.so' -delete; rm -f tools/native_manifest.json
+	@$(NATIVE_CLEAN)
 	ABS_BENCH_MYPYC=1 $(PY) setup.py --quiet build_ext --inplace
 	@echo "native: $$($(PY) -m tools.native | tail -n 1)"
 	@mkdir -p $(@D) && touch $@
@@ -86,4 +89,4 @@ test-fast: native
 
 clean:
 	rm -rf out .pytest_cache build
-	find $(NATIVE_PKGS) -name '*.so' -delete; rm -f tools/native_manifest.json
+	$(NATIVE_CLEAN)
