@@ -36,7 +36,7 @@ NATIVE_CLEAN = find $(or $(NATIVE_PKGS),$(error cannot read MODULES from tools/n
 # puts a copy of their packages without the extension modules first on PYTHONPATH;
 # --import-mode=append keeps pytest from putting the checkout, build and all, before it.
 PLAIN := $(PY) -m tools.native --plain -- $(PY) -m pytest --import-mode=append
-PURE_TESTS := tests/test_native.py tests/test_rawcan.py tests/test_nodes.py tests/test_plant.py tests/test_controller.py tests/test_codec.py tests/test_e2e.py tests/test_sliding_observer.py tests/test_ekf.py
+PURE_TESTS := tests/test_native.py tests/test_rawcan.py tests/test_nodes.py tests/test_supervisor.py tests/test_fuzz_nodes.py tests/test_plant.py tests/test_controller.py tests/test_codec.py tests/test_e2e.py tests/test_sliding_observer.py tests/test_ekf.py
 
 .PHONY: demo test test-fast test-vcan venv native clean
 
