@@ -49,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
               f"{s['physical_limit_stop_distance_m']:.1f} | {_fmt(s['stop_distance_ratio'], '.3f')} | "
               f"{s['physical_limit_with_drag_m']:.1f} | {_fmt(s['stop_distance_ratio_with_drag'], '.3f')} |")  # fmt: skip
     print()
+    _paper_figures(args.out, q)
+    print()
     _robustness(args.out, q)
     print(f"\nresults of each run in {args.out}/<scenario>/")
     return 0
@@ -76,3 +78,41 @@ def _robustness(out: Path, q) -> None:
                 stop = f"{c['distance_m'][-1]:.1f}" if r.stopped else "no stop"
                 cells.append(f"{rms:.3f}, {stop}")
             print(f"| {feedback} | {noise:g} rad/s | " + " | ".join(cells) + " |")
+
+
+# Each figure under the calibration and under the physical defaults; Fig. 8's defaults also
+# with the paper's constant-gain observer (adapt = false), the issue's point of comparison.
+CALIBRATED = {5: "paper-fig5-calibrated", 6: "paper-fig6-calibrated", 7: "paper-fig7-calibrated", 8: "paper-fig8-calibrated"}
+DEFAULTS = {5: "paper-fig5", 6: "paper-fig6", 7: "paper-fig7", 8: "paper-fig8"}
+
+
+def _paper_figures(out: Path, q) -> None:
+    """The paper's stated numbers beside ours (calibrated, physical defaults), and the
+    overlays of our curves on the paper's points (out/overlay-figN.png)."""
+    from tools.analysis.paper_figures import ROWS, figure_numbers, overlay_figure, paper_points
+    from tools.sim.offline import simulate
+
+    points = paper_points()
+    measured: dict[tuple[int, str], dict] = {}
+    for fig in (5, 6, 7, 8):
+        runs = {"calibrated": load(CALIBRATED[fig]), "physical defaults": load(DEFAULTS[fig])}
+        if fig == 8:
+            runs["physical defaults, adapt = false"] = load(DEFAULTS[fig]).with_values("observer", adapt=False)
+        traces = {}
+        for label, doc in runs.items():
+            r = simulate(doc, quantiser=q)
+            ctrl = r.ecu_cfg.core.controller.p
+            T_max = min(ctrl.T_max, r.plant_cfg.actuator.T_max)
+            measured[(fig, label)] = figure_numbers(fig, r.columns, phi=ctrl.phi, T_max=T_max,
+                                                    g=r.plant_cfg.vehicle.g, stopped=r.stopped)  # fmt: skip
+            traces[label] = r.columns
+        overlay_figure(fig, traces, points, out / f"overlay-fig{fig}.png")
+    print("| figure | quantity | the paper | calibrated | physical defaults |")
+    print("|---|---|---|---|---|")
+    for fig, key, what, paper, spec in ROWS:
+        cal = _fmt(measured[(fig, "calibrated")].get(key), spec)
+        phys = _fmt(measured[(fig, "physical defaults")].get(key), spec)
+        if fig == 8:
+            phys += f" (adapt = false: {_fmt(measured[(fig, 'physical defaults, adapt = false')].get(key), spec)})"
+        print(f"| Fig. {fig} | {what} | {paper} | {cal} | {phys} |")
+    print(f"\noverlays of ours on the paper's points: {out}/overlay-fig5.png ... overlay-fig8.png")
