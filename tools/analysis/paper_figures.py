@@ -149,13 +149,13 @@ def overlay_figure(figure: int, runs: dict[str, dict[str, np.ndarray]], points: 
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
-    for label, c in runs.items():
-        t = c["t_s"]
-        ax[0].plot(t, c["slip"], label=f"slip, {label}")
+    for i, (label, c) in enumerate(runs.items()):
+        t, col = c["t_s"], f"C{i}"  # one colour per run in every panel
+        ax[0].plot(t, c["slip"], color=col, label=f"slip, {label}")
         if figure in (7, 8) and "slip_est" in c:
-            ax[0].plot(t, c["slip_est"], ":", label=f"slip estimate, {label}")
-        ax[1].plot(t, c["v_mps"] - c["v_mps"][0], label=label)
-        ax[2].plot(t, -c["brake_torque_nm"], label=label)
+            ax[0].plot(t, c["slip_est"], ":", color=col, label=f"slip estimate, {label}")
+        ax[1].plot(t, c["v_mps"] - c["v_mps"][0], color=col, label=label)
+        ax[2].plot(t, -c["brake_torque_nm"], color=col, label=label)
     mine = [p for p in points if p.figure == figure]
     panel_ax = {"b": ax[0], "a": ax[1], "c": ax[2], "d": ax[0]}
     for p in mine:
