@@ -1,6 +1,7 @@
 """Real SocketCAN where the host kernel has none: run a command in a QEMU guest with vcan0 up.
 
-Recipe and measurements: /work/shared/VCAN-VM.md. Modules, one idea each:
+The recipe was found by trial on a machine whose kernel has no CAN; README.md here says
+what it needs and what it costs. Modules, one idea each:
 ``kernel`` (fetch Debian's kernel), ``modules`` (load order), ``initscript`` (the guest's
 /init), ``initramfs`` (build + cache), ``job`` (the command's script and status on the
 shared root), ``console`` (filter the serial output), ``guest`` (boot QEMU), ``prereqs``

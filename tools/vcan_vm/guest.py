@@ -29,7 +29,7 @@ VERBOSE_ENV = "ABS_BENCH_VM_VERBOSE"  # =1: show the boot log and the kernel's m
 
 
 def qemu_command(kernel_image: Path, initrd: Path, job_script: Path, *, verbose: bool = False) -> list[str]:
-    """The QEMU line of VCAN-VM.md: TCG, no network, the host's / shared over 9p.
+    """The QEMU line that works without KVM: TCG, no network, the host's / shared over 9p.
 
     ``kernel_image`` is a bzImage or a PVH-bootable vmlinux (see ``bootimage``).
 

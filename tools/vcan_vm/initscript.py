@@ -8,7 +8,7 @@ FAIL_MARKER = "@@abs-bench-vm:fail@@"
 JOB_PARAM = "abs_bench_job"  # kernel command line: abs_bench_job=/var/tmp/.../job.sh
 
 # Kept as one template so that any change to it changes the initramfs cache key.
-# Rules learnt the hard way (VCAN-VM.md): modules strictly in dependency order; the guest's
+# Rules learnt the hard way: modules strictly in dependency order; the guest's
 # own proc/sys/dev are moved over the host's (seen through 9p) before switch_root; after
 # switch_root the initramfs is gone, so the last stage uses the host's /bin/sh and sync.
 INIT_TEMPLATE = r"""#!/bin/busybox sh

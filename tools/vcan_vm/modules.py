@@ -11,7 +11,7 @@ from pathlib import Path
 
 from tools.errors import BenchError
 
-# From /work/shared/VCAN-VM.md: virtio PCI + 9p for the host root, the CAN stack, vcan.
+# What the guest needs: virtio PCI + 9p for the host root, the CAN stack, vcan.
 # can-bcm carries python-can's periodic sends; dependencies are added from modules.dep.
 DEFAULT_MODULES: tuple[str, ...] = (
     "virtio_ring", "virtio", "virtio_pci_legacy_dev", "virtio_pci_modern_dev", "virtio_pci",
