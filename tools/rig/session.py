@@ -35,7 +35,7 @@ from tools.analysis.join import join, load_record
 from tools.analysis.results import write_results
 from tools.rig.transport import Hub, Transport, terminate
 
-READY_TIMEOUT_S = 120.0  # a node starts in about 1 s here, but 20-30 s in the TCG guest
+READY_TIMEOUT_S = 300.0  # a node starts in about 1 s here, 20-30 s in the TCG guest, minutes there on a loaded host
 
 
 @dataclass
