@@ -40,6 +40,8 @@ from .messages import (
     PlantTruth,
     RefSensorStatus,
     SensorStatus,
+    UdsRequest,
+    UdsResponse,
     VehicleSpeedRef,
     WheelSpeed,
 )
@@ -84,6 +86,8 @@ __all__ = [
     "Rejected",
     "Rejection",
     "SensorStatus",
+    "UdsRequest",
+    "UdsResponse",
     "VehicleSpeedRef",
     "WheelSpeed",
     "check_counter",

@@ -16,6 +16,10 @@ Encoding saturates physical values at the signal's min/max and wraps integer cou
 it raises ValueError only for a value no frame can carry (NaN, or an enum value outside
 the VAL_ table). :func:`quantise` gives exactly what a receiver decodes after encoding.
 
+Raw messages (a frame type whose one field is ``pdu: bytes``: the ISO-TP frames of UDS)
+are passed through as they came: no E2E, no signals, any DLC from 1 to 8 (ISO-TP padding
+is optional); the ISO-TP layer above checks them.
+
 Everything here is built from the DBC at load time (see :mod:`dbc.layout`); the codec
 does not import python-can except inside :func:`to_message`.
 """
@@ -25,7 +29,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Iterable
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, get_type_hints
 
 from cantools.database.can import Database, Message
 
@@ -83,7 +87,7 @@ class MessageSpec:
 
     __slots__ = (
         "message", "name", "frame_id", "length", "frame_type", "fields", "e2e",
-        "cycle_time_ms", "send_type", "pack", "unpack",
+        "cycle_time_ms", "send_type", "pack", "unpack", "raw",
     )
 
     def __init__(self, message: Message, frame_type: type) -> None:
@@ -97,6 +101,14 @@ class MessageSpec:
         if message.is_extended_frame or message.is_fd or message.length != 8:
             raise LayoutError(f"{self.name}: the contract uses classic 8-byte standard frames")
         data_ids = e2e_data_ids(message)
+        self.raw: bool = get_type_hints(frame_type) == {"pdu": bytes}
+        if self.raw:
+            self._check_raw_layout(data_ids)
+            self.e2e = None
+            self.fields = ()
+            self.pack = _pack_raw
+            self.unpack = _unpack_raw(frame_type)
+            return
         skip: frozenset[str] = frozenset()
         self.e2e: Profile2 | None = None
         if data_ids is not None:
@@ -114,8 +126,20 @@ class MessageSpec:
             raise LayoutError(f"{self.name}: E2E P02 needs <Msg>_CRC at 0|8 and a counter at 8|4")
         return crc.name
 
+    def _check_raw_layout(self, data_ids: tuple[int, ...] | None) -> None:
+        """A raw message is one unsigned 64-bit ``<Msg>_Pdu`` signal at 0, scale 1, no E2E."""
+        sigs = [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset) for s in self.message.signals]
+        if data_ids is not None or sigs != [(f"{self.name}_Pdu", 0, 64, False, 1, 0)]:
+            raise LayoutError(f"{self.name}: a raw message has one signal {self.name}_Pdu : 0|64@1+ (1,0), no E2E")
+
     def encode(self, frame: Any) -> bytes:
-        """The 8-byte payload of ``frame`` (CRC applied for E2E messages)."""
+        """The 8-byte payload of ``frame`` (CRC applied for E2E messages; a raw message's
+        pdu as it is, 1 to 8 bytes)."""
+        if self.raw:
+            pdu = bytes(frame.pdu)
+            if not 0 < len(pdu) <= self.length:
+                raise ValueError(f"{self.name}: a pdu of {len(pdu)} bytes (1 to {self.length})")
+            return pdu
         try:
             w = self.pack(frame)
         except KeyError as exc:
@@ -127,6 +151,8 @@ class MessageSpec:
     def decode(self, data: bytes | bytearray) -> Any:
         """Stateless decode: DLC, CRC and ranges, no counter check (for loggers and tools)."""
         if len(data) != self.length:
+            if self.raw and 0 < len(data) < self.length:
+                return self.frame_type(bytes(data))
             return Rejected(self.frame_id, Rejection.WRONG_DLC, self.name)
         if self.e2e is not None and not self.e2e.crc_ok(data):
             return Rejected(self.frame_id, Rejection.BAD_CRC, self.name)
@@ -237,6 +263,8 @@ class Receiver:
             return Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
         spec, checker = entry
         if len(data) != 8:
+            if spec.raw and 0 < len(data) < 8:  # an ISO-TP frame without padding
+                return spec.frame_type(bytes(data))  # type: ignore[no-any-return]
             return Rejected(arbitration_id, Rejection.WRONG_DLC, spec.name)
         if checker is not None:
             status = checker.check(data)
@@ -262,6 +290,19 @@ class Receiver:
         for t, checker in self._checkers.items():
             if frame_type is None or t is frame_type:
                 checker.reset()
+
+
+def _pack_raw(frame: Any) -> int:
+    return int.from_bytes(frame.pdu, "little")
+
+
+def _unpack_raw(frame_type: type) -> Callable[[int], Any]:
+    """A raw message's 8 bytes back as its frame (``pdu``, byte 0 first)."""
+
+    def unpack(w: int) -> Any:
+        return frame_type(w.to_bytes(8, "little"))
+
+    return unpack
 
 
 def _of_float(q: Callable[[Any], Any]) -> Callable[[Any], Any]:

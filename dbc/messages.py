@@ -14,6 +14,8 @@ annotation tells the codec how to treat the signal:
 * ``int``: counter, sequence number or count; encode keeps the low bits (wraps).
 * an ``IntEnum``: must be a value of the VAL_ table; decode rejects undefined values.
 * an ``IntFlag``: a bitfield, every bit pattern is valid.
+* ``bytes`` (the one field ``pdu``): a raw frame (the ISO-TP frames of UDS), passed
+  through as it came: no E2E, no signal decoding, DLC 1 to 8.
 """
 
 from __future__ import annotations
@@ -150,7 +152,20 @@ class PlantTruth(NamedTuple):
     brake_torque_applied: float  # N m
 
 
-Frame = Union[WheelSpeed, VehicleSpeedRef, BrakeCmd, BenchControl, EcuStatus, EcuDiag, PlantTruth]
+class UdsRequest(NamedTuple):
+    """TESTER -> ECU, event: one ISO-TP frame (ISO 15765-2) of a UDS request, raw."""
+
+    pdu: bytes  # protocol control information and data, byte 0 first; 1..8 bytes
+
+
+class UdsResponse(NamedTuple):
+    """ECU -> TESTER, event: one ISO-TP frame of a UDS response, raw (padded to 8 bytes)."""
+
+    pdu: bytes
+
+
+Frame = Union[WheelSpeed, VehicleSpeedRef, BrakeCmd, BenchControl, EcuStatus, EcuDiag, PlantTruth, UdsRequest,
+              UdsResponse]  # fmt: skip
 
 # Every message of the DBC has exactly one class here (checked when the codec is built).
 MESSAGE_TYPES: tuple[type, ...] = (
@@ -161,4 +176,6 @@ MESSAGE_TYPES: tuple[type, ...] = (
     EcuStatus,
     EcuDiag,
     PlantTruth,
+    UdsRequest,
+    UdsResponse,
 )

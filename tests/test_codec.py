@@ -41,7 +41,8 @@ from dbc.codec import MessageSpec
 from dbc.layout import Field
 
 CODEC = get_codec()
-SPECS = {s.name: s for s in CODEC.specs}
+SPECS = {s.name: s for s in CODEC.specs if not s.raw}  # signal messages; raw ones below
+RAW_SPECS = {s.name: s for s in CODEC.specs if s.raw}
 E2E_NAMES = sorted(n for n, s in SPECS.items() if s.e2e is not None)
 FLOAT_SIGNALS = sorted(
     (s.name, f.signal.name) for s in CODEC.specs for f in s.fields if f.kind == "float"
@@ -308,6 +309,9 @@ def test_random_frames_never_raise_and_are_accepted_only_when_right(
         if spec is None:
             assert result == Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
             continue
+        if spec.raw:  # ISO-TP frames: passed through at any DLC 1..8
+            assert result == (spec.frame_type(data) if data else Rejected(arbitration_id, Rejection.WRONG_DLC, spec.name))
+            continue
         if len(data) != 8:
             assert result.reason is Rejection.WRONG_DLC  # type: ignore[union-attr]
             continue
@@ -331,6 +335,46 @@ def test_random_frames_never_raise_and_are_accepted_only_when_right(
 def test_stateless_decode_never_raises(arbitration_id: int, extended: bool, data: bytes) -> None:
     result = CODEC.decode(arbitration_id, data, is_extended_id=extended)
     assert isinstance(result, (Rejected, *MESSAGE_TYPES))
+
+
+# --- raw messages (ISO-TP frames) -------------------------------------------------------
+
+
+def test_raw_messages_are_the_uds_pair() -> None:
+    assert sorted(RAW_SPECS) == ["UdsRequest", "UdsResponse"]
+    assert all(s.e2e is None and s.fields == () for s in RAW_SPECS.values())
+
+
+@pytest.mark.parametrize("name", ["UdsRequest", "UdsResponse"])
+@given(pdu=st.binary(min_size=1, max_size=8))
+def test_raw_pdus_pass_through_at_any_dlc(name: str, pdu: bytes) -> None:
+    spec = RAW_SPECS[name]
+    arbitration_id, data = CODEC.encode(spec.frame_type(pdu))
+    assert (arbitration_id, data) == (spec.frame_id, pdu)
+    assert CODEC.decode(arbitration_id, data) == spec.frame_type(pdu)
+    assert CODEC.receiver().receive(arbitration_id, data) == spec.frame_type(pdu)
+    if len(pdu) == 8:  # the same bytes as cantools' one 64-bit signal
+        assert spec.message.decode(pdu)[f"{name}_Pdu"] == int.from_bytes(pdu, "little")
+
+
+def test_raw_pdu_of_no_or_too_many_bytes() -> None:
+    spec = RAW_SPECS["UdsRequest"]
+    for bad in (b"", bytes(9)):
+        with pytest.raises(ValueError):
+            spec.encode(spec.frame_type(bad))
+        assert CODEC.decode(spec.frame_id, bad) == Rejected(spec.frame_id, Rejection.WRONG_DLC, "UdsRequest")
+        assert CODEC.receiver().receive(spec.frame_id, bad).reason is Rejection.WRONG_DLC
+
+
+def test_raw_message_layout_is_checked() -> None:
+    db = cantools.database.load_file(str(DBC_PATH), strict=True)
+    msg = db.get_message_by_name("UdsRequest")
+    msg.signals[0].length = 32
+    with pytest.raises(LayoutError, match="UdsRequest_Pdu"):
+        MessageSpec(msg, SPECS_ALL["UdsRequest"].frame_type)
+
+
+SPECS_ALL = {s.name: s for s in CODEC.specs}
 
 
 # --- python-can helper --------------------------------------------------------------------

@@ -26,7 +26,10 @@ EXPECTED = {
     "EcuStatus": (0x400, "ECU", 10, "Cyclic", False),
     "EcuDiag": (0x401, "ECU", 10, "Cyclic", False),
     "PlantTruth": (0x500, "PLANT", 10, "Cyclic", False),
+    "UdsRequest": (0x7E0, "TESTER", 0, "Event", False),
+    "UdsResponse": (0x7E8, "ECU", 0, "Event", False),
 }
+RAW = ("UdsRequest", "UdsResponse")  # ISO-TP frames, passed through raw
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +45,7 @@ def test_packaged_next_to_the_module() -> None:
 def test_loads_strictly_in_cantools(db: cantools.database.can.Database) -> None:
     fresh = cantools.database.load_file(str(DBC_PATH), strict=True)
     assert [m.name for m in fresh.messages] == [m.name for m in db.messages]
-    assert sorted(n.name for n in db.nodes) == ["BENCH", "ECU", "PLANT"]
+    assert sorted(n.name for n in db.nodes) == ["BENCH", "ECU", "PLANT", "TESTER"]
     assert load_database() is db  # cached
 
 
@@ -70,6 +73,13 @@ def test_priorities_loop_before_bench_before_status(db: cantools.database.can.Da
     loop = [ids[n] for n in ("BrakeCmd", "WheelSpeed", "VehicleSpeedRef")]
     status = [ids[n] for n in ("EcuStatus", "EcuDiag", "PlantTruth")]
     assert max(loop) < ids["BenchControl"] < min(status)
+    assert max(status) < min(ids[n] for n in RAW)  # diagnostics last: they never delay the loop
+
+
+def test_raw_messages_are_one_pdu_signal(db: cantools.database.can.Database) -> None:
+    for name in RAW:
+        (s,) = db.get_message_by_name(name).signals
+        assert (s.name, s.start, s.length, s.is_signed, s.scale) == (f"{name}_Pdu", 0, 64, False, 1)
 
 
 def test_signals_have_units_ranges_and_comments(db: cantools.database.can.Database) -> None:
@@ -168,7 +178,7 @@ def test_cantools_dump_prints_cleanly() -> None:
 
 def _raw_strategy(signal: cantools.database.can.Signal) -> st.SearchStrategy[int]:
     lo = round((signal.minimum - signal.offset) / signal.scale)
-    hi = round((signal.maximum - signal.offset) / signal.scale)
+    hi = min(round((signal.maximum - signal.offset) / signal.scale), (1 << signal.length) - 1)
     if signal.choices:
         return st.sampled_from(sorted(int(k) for k in signal.choices))
     return st.integers(lo, hi)
