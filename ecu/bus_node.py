@@ -11,6 +11,8 @@ tests all drive this same object. Per frame:
   ``EcuStatus`` and ``EcuDiag`` follow;
 * ``BenchControl`` starts (its mode says whether time is the wall clock or the sequence),
   stops or resets the node;
+* ``UdsRequest`` (ISO-TP frames of a tester) is queued for the UDS server (``ecu.uds``),
+  which the driver runs between control frames (``uds.service``);
 * anything the bus contract refuses (DLC, E2E CRC and counter, range, unknown ID) is
   counted per reason and never used.
 
@@ -31,6 +33,7 @@ from . import record
 from .config import EcuConfig
 from .core import EcuInput, EcuMode, EcuOutput, EcuState
 from .supervisor import Supervisor, Verdict
+from .uds import UdsLink
 
 STATUS_EVERY: Final = 10  # EcuStatus and EcuDiag every 10 periods (10 ms at 1 ms)
 REF_SLOTS: Final = 16  # VehicleSpeedRef frames kept, by seq
@@ -67,7 +70,7 @@ class EcuNode:
         self.core = cfg.core
         self.r_w = cfg.core.p.r_w
         self.codec = dbc.get_codec()
-        self.rx = self.codec.receiver(accept=(dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl))
+        self.rx = self.codec.receiver(accept=(dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl, dbc.UdsRequest))
         self.timeout_s = cfg.wheel_speed_timeout_periods * cfg.period_s
         self.exit_on_stop = exit_on_stop
         # In lockstep (BenchControl START, mode LOCKSTEP) time is the frames' sequence, not
@@ -94,6 +97,7 @@ class EcuNode:
         self._rx_s = 0.0  # when the WheelSpeed being answered was read
         self._row: list[float] | None = None
         self._deadline_s = cfg.period_s
+        self.uds = UdsLink(self)  # the diagnostic server, serviced by the driver between control frames
 
     # -- counters the node reports ----------------------------------------------------------
 
@@ -112,6 +116,11 @@ class EcuNode:
     @property
     def fallback(self) -> bool:
         return self.supervisor.fallback
+
+    @property
+    def period_time_s(self) -> float:
+        """t_k of the last WheelSpeed handled (the fault memory's time base)."""
+        return self._t_last
 
     def counters(self) -> dict[str, object]:
         """End-of-run counts (the record's header and the process's last line)."""
@@ -144,6 +153,8 @@ class EcuNode:
             self.supervisor.rejected(r.reason, self._t_last)
         elif isinstance(r, dbc.BenchControl):
             self._on_bench_control(r)
+        elif isinstance(r, dbc.UdsRequest):
+            self.uds.feed(frame.arbitration_id, r.pdu)
         return _NOTHING
 
     def _on_bench_control(self, r: dbc.BenchControl) -> None:

@@ -3,8 +3,12 @@
 It blocks in the bus's receive (``dbc.FrameIO``: the raw socket on socketcan, python-can
 elsewhere), hands each frame to the node with the time it was read, sends what the node
 answers and then tells the node when the answer went out. No frame for the node's
-``timeout_s`` is a timeout. Rows go to the node's record file (``record_to``) or, without
-one, to ``rows`` in memory.
+``timeout_s`` is a timeout (a tester's UdsRequest frames do not count). Rows go to the
+node's record file (``record_to``) or, without one, to ``rows`` in memory.
+
+Diagnostics (``ecu.uds``) never delay the control path: their ISO-TP frames are only
+queued on receipt, and the UDS server runs right after a BrakeCmd went out (the next
+WheelSpeed is a period away) or when no WheelSpeed came for a period.
 """
 
 from __future__ import annotations
@@ -38,8 +42,8 @@ class EcuShell:
     def stop_requested(self, value: bool) -> None:
         self.node.stop_requested = value
 
-    def handle(self, frame: dbc.CanFrame) -> None:
-        """One received frame: the node's answer sent, its row recorded."""
+    def handle(self, frame: dbc.CanFrame) -> bool:
+        """One received frame: the node's answer sent, its row recorded; True for an answered WheelSpeed."""
         node = self.node
         reaction = node.receive(frame, time.perf_counter())
         if reaction.frames:
@@ -48,20 +52,31 @@ class EcuShell:
         if row is not None:
             node.answered(time.perf_counter())
             (self.recorder.append if self.recorder is not None else self.rows.append)(row)
+            return True
+        return False
 
     def run(self, max_idle_s: float | None = None) -> None:
         """Handle frames until STOP, a signal, or ``max_idle_s`` without any frame."""
-        node, io = self.node, self.io
-        idle_since = time.monotonic()
+        node, io, uds = self.node, self.io, self.node.uds
+        period_s, timeout_s = node.cfg.period_s, node.timeout_s
+        last_s = idle_since = answered_s = time.monotonic()  # last frame, last answered WheelSpeed
         while not node.stop_requested:
-            f = io.recv(node.timeout_s)
-            if f is None:
+            wait = last_s + timeout_s - time.monotonic()
+            busy = uds.busy
+            f = io.recv(max(0.0, min(wait, period_s) if busy else wait))
+            now = time.monotonic()
+            if f is not None:
+                if self.handle(f):
+                    answered_s = now
+                if f.arbitration_id != uds.rx_id:
+                    last_s = idle_since = now
+            elif now - last_s >= timeout_s:
                 io.send_all(node.timeout(time.perf_counter()))
-                if max_idle_s is not None and time.monotonic() - idle_since > max_idle_s:
+                last_s = now
+                if max_idle_s is not None and now - idle_since > max_idle_s:
                     break
-                continue
-            idle_since = time.monotonic()
-            self.handle(f)
+            if (busy or uds.busy) and (answered_s == now or now - answered_s >= period_s):
+                io.send_all(uds.service(now))
 
     def record_to(self, path: Path) -> None:
         """Append the node's row of every period to ``path`` (``dbc.RowRecorder``)."""
