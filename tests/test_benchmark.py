@@ -160,7 +160,8 @@ def test_targets_without_both_figures_are_not_checked():
     assert h["ecu_over_floor_p99"] == 3.0 and h["naive_echo_p99_us"] is None
     verdicts = {t["target"]: t["pass"] for t in table.targets(doc, h)}
     assert verdicts == {"ECU reaction p99 vs floor": True, "ECU reaction p99 vs naive echo": None,
-                        "lockstep in one process": True, "plant jitter p99 vs cangen": None}  # fmt: skip
+                        "lockstep in one process": True, "plant jitter p99 vs cangen": None,
+                        "ECU reaction p99 with a UDS tester polling every 10 ms": None}  # fmt: skip
 
 
 def test_table_and_json_structure_with_a_tiny_run(tmp_path):
@@ -214,3 +215,14 @@ def test_raw_floor_answers_every_request_on_vcan0(tmp_path, fig5_inputs):
     r = roundtrip.measure_peer("floor", "test", floor.argv(sys.executable, "socketcan", "vcan0"), t, periods,
                                tmp_path, warmup=5)  # fmt: skip
     assert (r.requests, r.answered, r.extra_answers, r.unknown_answers) == (20, 20, 0, 0)
+
+
+def test_the_uds_target_compares_polled_with_idle_p99():
+    def doc(ratio):
+        stats = {"p99_us": 100.0}
+        return {"reaction": {}, "uds": {"p99_ratio": ratio, "alone": {"stats": stats}, "polled": {"stats": stats}}}
+
+    for ratio, ok in ((1.05, True), (1.2, False), (None, None)):
+        verdicts = {t["target"]: t["pass"] for t in table.targets(doc(ratio), table.headline(doc(ratio)))}
+        assert verdicts["ECU reaction p99 with a UDS tester polling every 10 ms"] is ok
+

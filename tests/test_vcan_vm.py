@@ -165,7 +165,7 @@ def test_cache_key_changes_with_module_list_and_kernel() -> None:
 def test_default_modules_follow_vcan_vm_md() -> None:
     assert modules.DEFAULT_MODULES == (
         "virtio_ring", "virtio", "virtio_pci_legacy_dev", "virtio_pci_modern_dev", "virtio_pci", "netfs",
-        "fscache", "9pnet", "9pnet_virtio", "9p", "can", "can-raw", "can-bcm", "can-gw", "can-dev", "vcan",
+        "fscache", "9pnet", "9pnet_virtio", "9p", "can", "can-raw", "can-bcm", "can-gw", "can-dev", "vcan", "can-isotp",
     )
 
 

@@ -190,11 +190,15 @@ class RoundTrip:
 
 
 def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, periods: list[tuple[can.Message, can.Message]],
-                 out: Path, *, warmup: int = WARMUP, ready_timeout_s: float = 120.0, tag: str = "") -> RoundTrip:  # fmt: skip
+                 out: Path, *, warmup: int = WARMUP, ready_timeout_s: float = 120.0, tag: str = "",
+                 beside: list[str] | None = None) -> RoundTrip:  # fmt: skip
     """Start the peer process, sniff, drive ``periods``, stop; pair and summarise.
-    Files: ``out/<peer><tag>.log`` (the capture) and ``.txt`` (the peer's output)."""
+    Files: ``out/<peer><tag>.log`` (the capture) and ``.txt`` (the peer's output). With
+    ``beside``, that process (e.g. a UDS tester) runs while the driver drives, its output
+    in ``out/<peer><tag>-beside.txt``."""
     out.mkdir(parents=True, exist_ok=True)
     node = NodeProcess(peer, argv, out / f"{peer}{tag}.txt")
+    other = None if beside is None else NodeProcess(f"{peer} beside", beside, out / f"{peer}{tag}-beside.txt")
     capture: Sniffer | None = None
     bus: can.BusABC | None = None
     notes: list[str] = []
@@ -204,6 +208,8 @@ def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, pe
         node.start()
         node.wait_ready(ready_timeout_s)
         start_s = time.perf_counter() - t_start
+        if other is not None:
+            other.start().wait_ready(ready_timeout_s)
         capture = open_sniffer(path, transport)
         bus = can.Bus(**transport.bus_kwargs())
         stats = drive(bus, periods)
@@ -213,6 +219,8 @@ def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, pe
             bus.shutdown()
         if capture is not None:
             capture.stop()
+        if other is not None and other.proc is not None:
+            other.stop()
         status = node.stop()
     if status not in (0, -15):
         notes.append(f"{peer} exited with status {status}: {node.last_line()}")

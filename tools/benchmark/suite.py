@@ -1,7 +1,7 @@
 """The order of one bench run, every measurement in the same run on the same transport.
 
 1. reaction times (a)-(c): the floor, the naive echo, the ECU in turn, in rounds, one driver;
-2. the ECU's per-frame profile;
+2. the ECU's per-frame profile; the ECU's reaction with and without a UDS tester (g);
 3. cycle jitter (d): the plant in real time, then cangen where vcan exists;
 4. lockstep speed (e): cores, in process, then processes on the remote hub and on socketcan;
 5. ECU step cost (f).
@@ -24,13 +24,13 @@ from scenarios.reader import load
 from tools.rig.session import READY_TIMEOUT_S
 from tools.rig.transport import Hub, Transport, vcan_present
 
-from . import echo, ecu_reaction, floor, jitter, lockstep_speed, machine, sniffer, step_cost
+from . import echo, ecu_reaction, floor, jitter, lockstep_speed, machine, sniffer, step_cost, uds_load
 from .frame_profile import profile
 from .inputs import offline_inputs
 from .roundtrip import WARMUP, RoundTrip, measure_peer, request_messages
 from .scenario_copy import with_end_time
 
-STAGES = ("reaction", "profile", "jitter", "lockstep", "step_cost")
+STAGES = ("reaction", "profile", "uds", "jitter", "lockstep", "step_cost")
 LOCKSTEP_SCENARIO = "paper-fig5"
 
 
@@ -101,7 +101,7 @@ def run(out: Path, transport: Transport, *, sizes: Sizes | None = None, stages: 
     }
     hub = None
     try:
-        if transport.interface == "remote" and not transport.channel and set(stages) & {"reaction", "profile", "jitter"}:
+        if transport.interface == "remote" and not transport.channel and set(stages) & {"reaction", "profile", "uds", "jitter"}:
             hub = Hub(out / "hub.txt").start()
             transport = Transport("remote", hub.channel, transport.reason)
         if "reaction" in stages:
@@ -110,6 +110,10 @@ def run(out: Path, transport: Transport, *, sizes: Sizes | None = None, stages: 
             periods = max(100, min(frames, 2000))
             p = rec.run("profile", lambda: profile(transport.bus_kwargs(), transport.interface, periods))
             rec.results["frame_profile"] = p.to_dict() if p else None
+        if "uds" in stages:
+            inputs = offline_inputs(load(ecu_reaction.SCENARIO))
+            rec.results["uds"] = rec.run("uds", lambda: uds_load.measure(transport, inputs, frames, sizes.rounds, python,
+                                                                         out / "uds", rec.log))  # fmt: skip
         if "jitter" in stages:
             _jitter(rec, out, transport, python)
     finally:

@@ -16,8 +16,9 @@ import dbc
 
 # Targets (the lead's): ECU reaction p99 <= 5x the floor's and below the naive echo's;
 # one ECU step <= 20 us; lockstep in one process >= 50x real time; plant jitter p99
-# within 2x of cangen's.
+# within 2x of cangen's; the ECU's reaction p99 with a UDS tester polling within 10 % of it without.
 REACTION_OVER_FLOOR_MAX = 5.0
+UDS_RATIO_MAX = 1.10
 STEP_MAX_US = 20.0
 INPROCESS_FACTOR_MIN = 50.0
 JITTER_OVER_CANGEN_MAX = 2.0
@@ -47,6 +48,7 @@ def headline(doc: dict[str, Any]) -> dict[str, Any]:
         "ecu_reaction_p99_us": ecu,
         "ecu_over_floor_p99": _ratio(ecu, floor),
         "ecu_over_naive_p99": _ratio(ecu, naive),
+        "ecu_uds_polled_over_alone_p99": _get(doc, "uds", "p99_ratio"),
         "ecu_step_us": _get(doc, "step_cost", "sliding", "cpu_mean_us"),  # the default feedback, CPU time
         "ecu_step_us_by_feedback": {k: v["cpu_mean_us"] for k, v in (doc.get("step_cost") or {}).items() if v},
         "lockstep_realtime_factor": _get(doc, "lockstep", "inprocess", "realtime_factor"),
@@ -82,6 +84,12 @@ def targets(doc: dict[str, Any], h: dict[str, Any]) -> list[dict[str, Any]]:
             rows.append(_target(f"one ECU step ({fb})", f"CPU mean <= {STEP_MAX_US:g} us",
                                 f"{cost['cpu_mean_us']:.1f} us (wall mean {cost['mean_us']:.1f}, p99 {cost['p99_us']:.1f})",
                                 cost["cpu_mean_us"] <= STEP_MAX_US))  # fmt: skip
+    u = doc.get("uds")
+    why = "" if u else _why(doc, "uds")
+    rows.append(_target("ECU reaction p99 with a UDS tester polling every 10 ms", f"<= {UDS_RATIO_MAX:g}x without",
+                        f"{_fmt(u and u['p99_ratio'], '.2f')}x ({_fmt(u and u['polled']['stats']['p99_us'])} / "
+                        f"{_fmt(u and u['alone']['stats']['p99_us'])} us)",
+                        None if not u or u["p99_ratio"] is None else u["p99_ratio"] <= UDS_RATIO_MAX, why))  # fmt: skip
     f = h["lockstep_realtime_factor"]
     rows.append(_target("lockstep in one process", f">= {INPROCESS_FACTOR_MIN:g}x real time", f"{_fmt(f, '.1f')}x",
                         None if f is None else f >= INPROCESS_FACTOR_MIN))  # fmt: skip
@@ -130,6 +138,18 @@ def table(doc: dict[str, Any]) -> str:
                      f"{_fmt(s['p99_us'])} | {_fmt(s['p999_us'])} | {_fmt(s['max_us'])} | {r['unanswered']} |")  # fmt: skip
     lines += ["", f"p99 ratios, this run: ECU / floor {_fmt(doc['ecu_over_floor_p99'], '.2f')}x, "
                   f"ECU / naive {_fmt(doc['ecu_over_naive_p99'], '.2f')}x", ""]  # fmt: skip
+    u = doc.get("uds")
+    if u:
+        t = u["tester"]
+        lines += ["| abs-ecu reaction [us], UDS | n | p50 | p90 | p99 | p99.9 | max | unanswered |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+        for key, label in (("alone", "tester connected, idle"), ("polled", f"tester reading DID {u['did']} every {u['poll_s'] * 1e3:g} ms")):
+            r, st = u[key], u[key]["stats"]
+            lines.append(f"| {label} | {st['n']} | {_fmt(st['p50_us'])} | {_fmt(st['p90_us'])} | {_fmt(st['p99_us'])} | "
+                         f"{_fmt(st['p999_us'])} | {_fmt(st['max_us'])} | {r['unanswered']} |")  # fmt: skip
+        lines += ["", f"UDS tester: {t['reads']} reads, {t['negative']} negative, {t['failures']} failed, request to "
+                      f"response p50 {_fmt(t['latency_p50_ms'], '.1f')} ms, p99 {_fmt(t['latency_p99_ms'], '.1f')} ms; "
+                      f"p99 polled / alone {_fmt(u['p99_ratio'], '.2f')}x", ""]  # fmt: skip
 
     lines += [f"| cycle of WheelSpeed (0x{dbc.frame_id(dbc.WheelSpeed):03X}) at 1 ms [us] | frames | mean period | jitter p99 | jitter max | gaps |",
               "|---|---:|---:|---:|---:|---:|"]  # fmt: skip

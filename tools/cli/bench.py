@@ -3,6 +3,7 @@
     abs-bench bench --out out/bench                 # socketcan on vcan0 if present, else the hub
     abs-bench bench --out out/bench --vm            # the same inside the QEMU guest (vcan0)
     abs-bench bench --out out/bench --frames 500    # fewer periods per peer
+    abs-bench bench --out out/bench-uds --stages reaction,uds   # some stages only
 
 Prints a markdown table and writes ``DIR/bench.json`` (see ``tools.benchmark``). Exits 0
 when every measurement ran, 1 when one failed, and with ``--strict`` also 1 when a target
@@ -34,6 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="default: socketcan on vcan0 when present, else the remote hub")  # fmt: skip
     p.add_argument("--frames", type=int, metavar="N",
                    help="periods driven per peer (default 3000; 500 inside the QEMU guest)")  # fmt: skip
+    p.add_argument("--stages", metavar="LIST", help="comma-separated stages to run (default: all of "
+                   "reaction, profile, uds, jitter, lockstep, step_cost)")  # fmt: skip
     p.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     p.add_argument("--vm-timeout", type=float, default=GUEST_TIMEOUT_S, metavar="S",
                    help=f"with --vm: kill the guest after S seconds (default {GUEST_TIMEOUT_S:g})")  # fmt: skip
@@ -47,10 +50,14 @@ def run(args: argparse.Namespace) -> int:
         return _in_guest(args)
     from tools.benchmark import machine, suite, table  # heavy imports only when run
 
+    stages = suite.STAGES if not args.stages else tuple(s.strip() for s in args.stages.split(","))
+    unknown = [s for s in stages if s not in suite.STAGES]
+    if unknown:
+        raise BenchError(f"--stages: {', '.join(unknown)} not among {', '.join(suite.STAGES)}")
     transport = choose(args.interface, None)
     print(f"abs-bench bench: {transport.reason}", flush=True)
     sizes = suite.Sizes.default(machine.in_guest(), args.frames)
-    doc = table.finish(suite.run(args.out, transport, sizes=sizes, log=lambda s: print(s, flush=True)))
+    doc = table.finish(suite.run(args.out, transport, sizes=sizes, stages=stages, log=lambda s: print(s, flush=True)))
     path = table.write(doc, args.out)
     print()
     print(table.table(doc))
@@ -72,6 +79,8 @@ def _in_guest(args: argparse.Namespace) -> int:
         argv += ["--interface", args.interface]
     if args.strict:
         argv.append("--strict")
+    if args.stages:
+        argv += ["--stages", args.stages]
     print(f"abs-bench bench: running inside the QEMU guest: {' '.join(argv[1:])}", flush=True)
     repo = Path(__file__).resolve().parents[2]
     return vcan_vm.run_in_guest(argv, timeout_s=args.vm_timeout, cwd=str(repo))

@@ -15,6 +15,7 @@ are the ECU's tables (``ecu.uds``).
 from __future__ import annotations
 
 import argparse
+import logging
 import socket
 import struct
 from collections.abc import Iterator
@@ -30,6 +31,12 @@ import dbc
 from ecu import uds as server
 from tools.errors import BenchError
 from tools.rig.transport import choose
+
+
+# udsoncan and can-isotp log every negative response and timeout; we report them in one line.
+for _name in ("UdsClient", "Connection", "isotp"):
+    logging.getLogger(_name).addHandler(logging.NullHandler())
+    logging.getLogger(_name).propagate = False
 
 
 class Scaled(udsoncan.DidCodec):
@@ -136,7 +143,9 @@ def connect(interface: str | None, channel: str | None, *, user_space: bool = Fa
         conn.tpsock.set_opts(txpad=server.PADDING)  # 8-byte frames, as the DBC declares
     else:
         try:
-            bus = dbc.open_bus(t.interface, t.channel)
+            # only the ECU's responses: the tester has no use for the 3000 control frames a second
+            bus = dbc.open_bus(t.interface, t.channel, can_filters=[{"can_id": dbc.frame_id(dbc.UdsResponse),
+                                                                     "can_mask": 0x7FF, "extended": False}])
         except dbc.BusOpenError as exc:
             raise BenchError(str(exc)) from None
         stack = isotp.CanStack(bus, address=_address(), params={"tx_padding": server.PADDING, "blocking_send": False})

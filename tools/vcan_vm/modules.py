@@ -12,11 +12,12 @@ from pathlib import Path
 from tools.errors import BenchError
 
 # From /work/shared/VCAN-VM.md: virtio PCI + 9p for the host root, the CAN stack, vcan.
-# can-bcm carries python-can's periodic sends; dependencies are added from modules.dep.
+# can-bcm carries python-can's periodic sends, can-isotp the kernel's ISO-TP sockets (the
+# UDS tester, isotpsend/isotprecv); dependencies are added from modules.dep.
 DEFAULT_MODULES: tuple[str, ...] = (
     "virtio_ring", "virtio", "virtio_pci_legacy_dev", "virtio_pci_modern_dev", "virtio_pci",
     "netfs", "fscache", "9pnet", "9pnet_virtio", "9p",
-    "can", "can-raw", "can-bcm", "can-gw", "can-dev", "vcan",
+    "can", "can-raw", "can-bcm", "can-gw", "can-dev", "vcan", "can-isotp",
 )
 
 
