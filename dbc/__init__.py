@@ -36,6 +36,8 @@ from .messages import (
     PlantTruth,
     RefSensorStatus,
     SensorStatus,
+    UdsRequest,
+    UdsResponse,
     VehicleSpeedRef,
     WheelSpeed,
 )
@@ -80,6 +82,8 @@ __all__ = [
     "Rejected",
     "Rejection",
     "SensorStatus",
+    "UdsRequest",
+    "UdsResponse",
     "VehicleSpeedRef",
     "WheelSpeed",
     "check_counter",
