@@ -1,14 +1,24 @@
-"""The ECU's sections of a scenario, read and checked into a ready ``EcuCore``."""
+"""The ECU's sections of a scenario, read and checked into a ready ``EcuCore``.
+
+The ECU reads [run], [controller], [observer] and [ecu], and the car only as it is
+calibrated: [vehicle], [tyre], [road], [actuator] and [sensor] through
+``scenarios.common.ecu_belief`` ([ecu.<table>] keys over the plant's). Nothing else of the
+truth reaches it.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.common import read_run, read_vehicle
+from scenarios.common import (BELIEF_TABLES, ActuatorData, ecu_belief, read_actuator, read_road, read_run,
+                              read_sensor, read_tyre, read_vehicle)  # fmt: skip
 from scenarios.reader import Document, Section
 
 from .core import EcuCore, EcuParams, EcuState, SlipSchedule
+from .baselines import BangBang, PassThrough, RuleBased
+from .controller import CONTROLLERS, Controller
 from .observer import Observer, StateFeedback
+from .robust_smc import RobustSmc, RobustSmcParams
 from .sliding_controller import Bounds, SlidingController, SlidingControllerParams
 
 FEEDBACKS = ("state", "ekf", "sliding")
@@ -22,6 +32,7 @@ class EcuConfig:
     core: EcuCore
     feedback: str
     period_s: float
+    controller: str  # the controller's name, one of ecu.controller.CONTROLLERS
     x1_0_guess_factor: float  # the observers' first x1 = factor * first measured wheel speed
     wheel_speed_timeout_periods: int
     recovery_periods: int  # good WheelSpeed frames in a row before leaving fallback
@@ -32,9 +43,10 @@ class EcuConfig:
 
 
 def controller_params(doc: Document, c: Section | None = None) -> SlidingControllerParams:
-    """[controller]'s scalar keys as the controller's parameters (App. A bounds from [vehicle])."""
+    """[controller]'s scalar keys as the controller's parameters (App. A bounds from the
+    ECU's calibration of [vehicle])."""
     run = read_run(doc)
-    veh = read_vehicle(doc)
+    veh = read_vehicle(ecu_belief(doc))
     c = c if c is not None else doc.section("controller")
     u = c.number("uncertainty", 0.28, min=0.0, max=0.9)  # App. A: every parameter within +-28 %
     p = SlidingControllerParams(
@@ -82,18 +94,50 @@ def _observer(doc: Document, params: SlidingControllerParams) -> tuple[str, Obse
         return kind, StateFeedback(), guess
     from . import observers_config  # the observers' own parameters
 
-    return kind, observers_config.build(kind, o, params, read_vehicle(doc)), guess
+    return kind, observers_config.build(kind, o, params, read_vehicle(ecu_belief(doc))), guess
+
+
+def _controller(kind: str, c: Section, params: SlidingControllerParams, act: ActuatorData, r_w: float) -> Controller:
+    """The controller of ``kind`` with its own [controller] keys (read for every kind, so
+    that a file can switch kinds with one key)."""
+    d = RobustSmcParams()
+    smc = RobustSmcParams(
+        q=c.quantity("q", "1/s", d.q, positive=True, max=1000.0),
+        eps=c.quantity("eps", "1/s", d.eps, min=0.0, max=100.0),
+        phi=params.phi,
+        margin=c.number("target_margin", d.margin, positive=True, max=1.2),
+        road_target=c.choice("slip_target", ("road", "schedule"), "road") == "road",
+        delay_s=act.tau_s + act.dead_time_s,
+        unknown_delay_s=c.quantity("unknown_delay", "s", d.unknown_delay_s, min=0.0, max=0.2),
+    )
+    if kind == "smc":
+        return RobustSmc(params, smc)
+    if kind == "paper":
+        return SlidingController(params)
+    if kind == "bangbang":
+        return BangBang(params)
+    if kind == "rule-based":
+        return RuleBased(params, r_w)
+    return PassThrough(params)
 
 
 def ecu_config(doc: Document) -> EcuConfig:
-    """Everything the ECU reads: [run], [vehicle], [controller], [observer], [ecu]."""
+    """Everything the ECU reads: [run], [controller], [observer], [ecu], and the car as
+    calibrated (``ecu_belief``)."""
     run = read_run(doc)
-    veh = read_vehicle(doc)
+    belief = ecu_belief(doc)
+    veh = read_vehicle(belief)
+    tyre = read_tyre(belief)  # checked like the plant's tables; the ECU's own curve is [controller]'s
+    read_road(belief, tyre)
+    act = read_actuator(belief)
+    read_sensor(belief)
     c = doc.section("controller")
+    kind = c.choice("kind", CONTROLLERS, "smc")
     params = controller_params(doc, c)
+    controller = _controller(kind, c, params, act, veh.r_w)
     schedule = _schedule(c)
     c.done()
-    kind, observer, guess = _observer(doc, params)
+    feedback, observer, guess = _observer(doc, params)
     e = doc.section("ecu")
     ecu_params = EcuParams(
         period_s=run.period_s,
@@ -106,7 +150,9 @@ def ecu_config(doc: Document) -> EcuConfig:
     # counter cannot see is always caught by the timeout.
     timeout = e.integer("wheel_speed_timeout_periods", 10, min=1, max=15)
     recovery = e.integer("recovery_periods", 5, min=1, max=1000)
+    for name in BELIEF_TABLES:
+        e.sub(name)  # the calibration tables, read above through ecu_belief
     e.done()
-    core = EcuCore(ecu_params, SlidingController(params), observer)
-    return EcuConfig(core, kind, run.period_s, guess, timeout, recovery)
+    core = EcuCore(ecu_params, controller, observer)
+    return EcuConfig(core, feedback, run.period_s, kind, guess, timeout, recovery)
 

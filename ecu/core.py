@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
 
-from .observer import Estimate, Observer
-from .sliding_controller import ControllerState, SlidingController
+from .controller import Controller
+from .observer import Estimate, Observer, internals
 
 
 class EcuMode(IntEnum):
@@ -89,7 +89,7 @@ class EcuState:
     __slots__ = ("k", "controller", "observer", "applied_nm", "estimate")
 
     k: int  # periods handled; t = k * period
-    controller: ControllerState
+    controller: Any  # the controller's own state (ecu.controller)
     observer: Any
     applied_nm: float  # the request sent last period: the torque the observer assumes
     estimate: Estimate  # the last estimate, held while the sensor cannot be read
@@ -97,7 +97,7 @@ class EcuState:
     def __init__(
         self,
         k: int,
-        controller: ControllerState,
+        controller: Any,
         observer: Any,
         applied_nm: float,
         estimate: Estimate,
@@ -143,15 +143,15 @@ class EcuOutput:
 
 
 class EcuCore:
-    """Observer + controller + modes; ``step`` is pure."""
+    """Observer + controller (any of ``ecu.controller.CONTROLLERS``) + modes; ``step`` is pure."""
 
-    def __init__(self, params: EcuParams, controller: SlidingController, observer: Observer):
+    def __init__(self, params: EcuParams, controller: Controller, observer: Observer):
         self.p = params
         self.controller = controller
         self.observer = observer
 
     def initial(self, y0: float, x1_0: float, applied_nm: float = 0.0) -> EcuState:
-        return EcuState(0, ControllerState(), self.observer.initial(y0, x1_0), applied_nm, Estimate(x1_0, y0))
+        return EcuState(0, self.controller.initial(), self.observer.initial(y0, x1_0), applied_nm, Estimate(x1_0, y0))
 
     def step(self, st: EcuState, inp: EcuInput) -> tuple[EcuState, EcuOutput]:
         p = self.p
@@ -164,15 +164,17 @@ class EcuCore:
             est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
         lam_d = p.target.at(t)
         demand = inp.brake_demand_nm if inp.brake_demand_nm > 0.0 else 0.0
-        ctrl, out = self.controller.step(st.controller, est.x1, est.x2, lam_d, 0.0, demand)
+        mu_road = internals(obs)[3]  # the observer's road-peak estimate (NaN: none)
+        ctrl, out = self.controller.step(st.controller, est.x1, est.x2, lam_d, 0.0, demand, mu_road)
         if inp.fallback or not inp.sensor_ok:
             mode, torque, ctrl = EcuMode.FALLBACK, demand, st.controller
         elif demand < p.activation_demand_nm or est.x1 * p.r_w < p.min_active_speed_mps:
-            mode, torque, ctrl = EcuMode.PASSIVE, demand, ControllerState()
+            mode, torque, ctrl = EcuMode.PASSIVE, demand, self.controller.initial()
         else:
             mode, torque = EcuMode.ABS_ACTIVE, out.brake_torque_nm
         new = EcuState(st.k + 1, ctrl, obs, torque, est)
-        return new, EcuOutput(torque, mode, est, out.slip, lam_d, out.s, out.k, out.saturated)
+        # The target the controller used (the SMC may choose its own from the road estimate).
+        return new, EcuOutput(torque, mode, est, out.slip, lam_d if out.target != out.target else out.target, out.s, out.k, out.saturated)
 
     def skip(self, st: EcuState, periods: int) -> EcuState:
         """Periods without a usable frame (lost on the bus): the observer predicts with the

@@ -17,10 +17,12 @@ from typing import Any
 import can
 
 import dbc
-from scenarios.reader import ScenarioError, load
+from scenarios.overrides import add_set_argument, load_with
+from scenarios.reader import ScenarioError
 
 from .bus_node import EcuNode
 from .config import ecu_config
+from .controller import CONTROLLERS
 from .shell import EcuShell
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,9 +32,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--channel", help="channel; default: python-can's config (CAN_CHANNEL, config file)")
     p.add_argument("--record", type=Path, help="append what the ECU computes each period here (raw .f64 + .json header)")
     p.add_argument("--max-idle", type=float, help="exit after this many seconds without any frame")
+    p.add_argument("--controller", choices=CONTROLLERS,
+                   help="the controller to run (default: the scenario's [controller] kind, else smc)")  # fmt: skip
+    add_set_argument(p)
     args = p.parse_args(argv)
     try:
-        cfg = ecu_config(load(args.scenario))
+        sets = [*args.sets, *([f'controller.kind="{args.controller}"'] if args.controller else [])]
+        cfg = ecu_config(load_with(args.scenario, sets))
     except ScenarioError as exc:
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2
@@ -51,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    print(f"abs-ecu: ready on {bus.channel_info} ({cfg.feedback} feedback)", flush=True)
+    print(f"abs-ecu: ready on {bus.channel_info} ({cfg.controller} controller, {cfg.feedback} feedback)", flush=True)
     status = 0
     try:
         shell.run(args.max_idle)

@@ -87,7 +87,7 @@ class ControllerState:
 
 
 class ControllerOutput:
-    __slots__ = ("brake_torque_nm", "s", "slip", "k", "k_limited", "saturated")
+    __slots__ = ("brake_torque_nm", "s", "slip", "k", "k_limited", "saturated", "target")
 
     brake_torque_nm: float  # T_b requested, 0..limit
     s: float  # sliding variable (16)
@@ -95,6 +95,7 @@ class ControllerOutput:
     k: float  # switching gain used
     k_limited: bool  # the discrete limit on k was active
     saturated: bool  # the request was clipped at 0 or at the limit
+    target: float  # the slip target the controller chose itself (NaN: the scheduled one)
 
     def __init__(
         self,
@@ -104,7 +105,9 @@ class ControllerOutput:
         k: float,
         k_limited: bool,
         saturated: bool,
+        target: float = float("nan"),
     ) -> None:
+        self.target = target
         self.brake_torque_nm = brake_torque_nm
         self.s = s
         self.slip = slip
@@ -133,6 +136,10 @@ class SlidingController:
         self._beta3 = p.b3.beta
         self._in_gain = p.period_s / (4.0 * p.zeta * p.zeta)  # T / (4 zeta^2), for dz of (24)
 
+    def initial(self) -> ControllerState:
+        """No integral at the start of control."""
+        return ControllerState()
+
     def bound_F(self, x1: float, lam: float, mu_hat: float) -> float:
         """F(x) >= |f - f_hat| (App. A, A15), with f2 neglected (set to zero): the drag term
         (beta_C - 1) C_v_hat r_w x1^2 / M_v, the wheel term beta_2 b2N_hat |mu - mu_hat| +
@@ -149,11 +156,13 @@ class SlidingController:
         lambda_d: float,
         dlambda_d: float = 0.0,
         limit_nm: float | None = None,
+        mu_road: float = float("nan"),
     ) -> tuple[ControllerState, ControllerOutput]:
         """One period: states (estimates) in, brake torque request out.
 
         ``limit_nm`` caps the request below T_max (the driver's demand: an ABS only
-        lowers the pressure the driver asks for).
+        lowers the pressure the driver asks for). ``mu_road`` is not used: the paper's
+        controller keeps its nominal curve (``ecu.controller`` interface).
         """
         p, m = self.p, self.model
         lim = p.T_max if limit_nm is None or limit_nm > p.T_max else limit_nm

@@ -1,8 +1,11 @@
 """Brake actuator: the hydraulic path from torque request to torque at the wheel.
 
-A first-order lag (time constant ``tau_s``) with a rate limit and saturation to
-0..T_max. With ``tau_s = 0`` and no rate limit it is ideal (the paper's case): the
-applied torque is the saturated request, held over the ECU period.
+A dead time (``dead_time_s``: a request reaches the brake this much later, as valve
+switching and the pressure wave in the line delay it), then a first-order lag (time
+constant ``tau_s``) with a rate limit, and saturation to 0..T_max. With no dead time,
+``tau_s = 0`` and no rate limit it is ideal (the paper's case): the applied torque is the
+saturated request, held over the ECU period. The dead time's queue of requests in flight
+lives in the plant's state (``PlantState.pending``), so this stays a pure description.
 """
 
 from __future__ import annotations
@@ -13,15 +16,17 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True, slots=True)
 class BrakeActuator:
-    """tau_s [s] lag (0: none); rate_nm_per_s [N m/s] (inf: none); T_max [N m] saturation."""
+    """tau_s [s] lag (0: none); rate_nm_per_s [N m/s] (inf: none); T_max [N m] saturation;
+    dead_time_s [s] transport delay of the request (0: none)."""
 
     T_max: float
     tau_s: float = 0.0
     rate_nm_per_s: float = math.inf
+    dead_time_s: float = 0.0
 
     @property
     def ideal(self) -> bool:
-        return self.tau_s == 0.0 and math.isinf(self.rate_nm_per_s)
+        return self.tau_s == 0.0 and math.isinf(self.rate_nm_per_s) and self.dead_time_s == 0.0
 
     def saturate(self, torque_nm: float) -> float:
         return 0.0 if torque_nm < 0.0 else (self.T_max if torque_nm > self.T_max else torque_nm)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import math
 
-from scenarios.common import read_run, read_vehicle
+from scenarios.common import read_actuator, read_road, read_run, read_sensor, read_tyre, read_vehicle
 from scenarios.reader import Document
 
 from .actuator import BrakeActuator
 from .plant import Driver, ParameterChange, PlantConfig
 from .road import RoadProfile, RoadSegment
 from .sensor import WheelSpeedSensor
-from .tyre import BURCKHARDT_SURFACES, BurckhardtCurve, PaperCurve
+from .tyre import BurckhardtCurve, PaperCurve
 
 
 def plant_config(doc: Document) -> PlantConfig:
@@ -20,45 +20,21 @@ def plant_config(doc: Document) -> PlantConfig:
     run = read_run(doc)
     vehicle = read_vehicle(doc)
 
-    tyre = doc.section("tyre")
-    model = tyre.choice("model", ("paper", "burckhardt"))
-    if model == "paper":
-        curve: PaperCurve | BurckhardtCurve = PaperCurve(tyre.number("lambda_p", min=0.01, max=1.0))
+    tyre = read_tyre(doc)
+    if tyre.model == "paper":
+        curve: PaperCurve | BurckhardtCurve = PaperCurve(tyre.lambda_p)
     else:
-        surface = tyre.choice("surface", (*BURCKHARDT_SURFACES, "custom"))
-        if surface == "custom":
-            curve = BurckhardtCurve(tyre.number("c1", positive=True), tyre.number("c2", positive=True), tyre.number("c3", min=0.0))
-        else:
-            curve = BURCKHARDT_SURFACES[surface]
-    tyre.done()
-
-    road = doc.section("road")
-    by = road.choice("by", ("time", "distance"), "time")
-    unit = "s" if by == "time" else "m"
-    default_peak = curve.natural_peak if isinstance(curve, BurckhardtCurve) else None
-    base = road.number("mu_peak", default_peak, positive=True, max=2.0)
-    segments = []
-    for seg in road.subtables("segment"):
-        start = seg.quantity("start", unit, min=0.0)
-        end = seg.quantity("end", unit, min=0.0)
-        if end <= start:
-            raise seg.error("end", f"must be after start ({start:g} {unit})")
-        segments.append(RoadSegment(start, end, seg.number("mu_peak", positive=True, max=2.0)))
-        seg.done()
-    road.done()
+        curve = BurckhardtCurve(*tyre.coeffs)
+    road = read_road(doc, tyre)
+    segments = tuple(RoadSegment(a, b, mu) for a, b, mu in road.segments)
 
     init = doc.section("initial")
     v0 = init.quantity("v0", "m/s", positive=True)
     slip0 = init.number("slip0", 0.0, min=-1.0, max=0.0)
     init.done()
 
-    act = doc.section("actuator")
-    actuator = BrakeActuator(
-        T_max=act.quantity("T_max", "N*m", positive=True),
-        tau_s=act.quantity("tau", "s", 0.0, min=0.0),
-        rate_nm_per_s=act.quantity("rate_limit", "N*m/s", math.inf, positive=True),
-    )
-    act.done()
+    act = read_actuator(doc)
+    actuator = BrakeActuator(T_max=act.T_max, tau_s=act.tau_s, rate_nm_per_s=act.rate_nm_per_s, dead_time_s=act.dead_time_s)
 
     drv = doc.section("driver")
     driver = Driver(
@@ -68,16 +44,15 @@ def plant_config(doc: Document) -> PlantConfig:
     )
     drv.done()
 
-    sen = doc.section("sensor")
+    sen = read_sensor(doc)
     sensor = WheelSpeedSensor(
-        teeth=sen.integer("teeth", 0, min=0, max=1000),
-        timer_resolution_s=sen.quantity("timer_resolution", "s", 1e-6, positive=True),
-        noise_std_radps=sen.quantity("noise_std", "rad/s", 0.0, min=0.0),
-        min_detect_radps=sen.quantity("min_detect_speed", "rad/s", 0.0, min=0.0),
-        dropout_timeout_s=sen.quantity("dropout_timeout", "s", 0.05, positive=True),
+        teeth=sen.teeth,
+        timer_resolution_s=sen.timer_resolution_s,
+        noise_std_radps=sen.noise_std_radps,
+        min_detect_radps=sen.min_detect_radps,
+        dropout_timeout_s=sen.dropout_timeout_s,
     )
-    ref_noise = sen.quantity("ref_speed_noise_std", "m/s", 0.0, min=0.0)
-    sen.done()
+    ref_noise = sen.ref_speed_noise_std_mps
 
     changes = []
     for d in doc.tables("disturbance"):
@@ -92,7 +67,7 @@ def plant_config(doc: Document) -> PlantConfig:
     return PlantConfig(
         vehicle=vehicle,
         curve=curve,
-        road=RoadProfile(base, by, tuple(segments)),
+        road=RoadProfile(road.mu_peak, road.by, segments),
         actuator=actuator,
         sensor=sensor,
         driver=driver,

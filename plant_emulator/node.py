@@ -19,7 +19,8 @@ import can
 import dbc
 from scenarios.common import read_run
 from scenarios.faults import parse_fault, read_faults
-from scenarios.reader import ScenarioError, load
+from scenarios.overrides import add_set_argument, load_with
+from scenarios.reader import ScenarioError
 
 from .bus_node import PlantNode
 from .config import plant_config
@@ -40,13 +41,14 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--soak", type=float, metavar="SECONDS", help="repeat the stop until this much wall time has passed")
     p.add_argument("--cmd-timeout", type=float, default=1.0,
                    help="lockstep: seconds to wait for each BrakeCmd before counting it lost (long: a loss changes the result)")
+    add_set_argument(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser("abs-plant").parse_args(argv)
     try:
-        doc = load(args.scenario)
+        doc = load_with(args.scenario, args.sets)
         cfg = plant_config(doc)
         run = read_run(doc)
         faults = read_faults(doc, run.period_s) + tuple(parse_fault(f, run.period_s) for f in args.fault)

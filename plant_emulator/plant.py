@@ -62,6 +62,7 @@ class PlantConfig:
     b2n_changes: tuple[ParameterChange, ...] = ()
     ref_speed_noise_std_mps: float = 0.0  # the reference ground-speed sensor's noise
     min_substeps: int = 1
+    max_substep_s: float = 1e-3  # at long ECU periods (10-20 ms) the plant still integrates at least every 1 ms
     h_kappa: float = 0.5  # substep bound h * |slip eigenvalue| (see dynamics.substeps)
 
 
@@ -69,7 +70,7 @@ class PlantState:
     """Everything the plant needs to go on: time, the two speeds, distance, the torque
     at the wheel, and the sensor's edge bookkeeping."""
 
-    __slots__ = ("k", "x1", "x2", "distance_m", "brake_nm", "sensor")
+    __slots__ = ("k", "x1", "x2", "distance_m", "brake_nm", "sensor", "request_nm", "pending")
 
     k: int  # ECU period index; t = k * period
     x1: float  # w_v [rad/s]
@@ -77,6 +78,8 @@ class PlantState:
     distance_m: float
     brake_nm: float  # applied brake torque at t_k
     sensor: wss.SensorState
+    request_nm: float  # the request at the brake's input (after the dead time)
+    pending: tuple[tuple[float, float], ...]  # requests in flight: (time they arrive [s], torque [N m])
 
     def __init__(
         self,
@@ -86,6 +89,8 @@ class PlantState:
         distance_m: float,
         brake_nm: float,
         sensor: wss.SensorState,
+        request_nm: float = 0.0,
+        pending: tuple[tuple[float, float], ...] = (),
     ) -> None:
         self.k = k
         self.x1 = x1
@@ -93,6 +98,8 @@ class PlantState:
         self.distance_m = distance_m
         self.brake_nm = brake_nm
         self.sensor = sensor
+        self.request_nm = request_nm
+        self.pending = pending
 
 
 class PeriodResult:
@@ -166,7 +173,7 @@ class Plant:
         # Already braking at slip0 (Fig. 5): the torque that holds the wheel there.
         mu0 = c.curve.mu(c.slip0, c.road.peak_at(0.0, 0.0))
         brake0 = c.actuator.saturate(-c.vehicle.r_w * mu0 * c.vehicle.N_v)
-        return PlantState(0, x1, x2, 0.0, brake0, wss.start_state(c.sensor, x2))
+        return PlantState(0, x1, x2, 0.0, brake0, wss.start_state(c.sensor, x2), brake0)
 
     def t(self, st: PlantState) -> float:
         return st.k * self.cfg.period_s
@@ -185,7 +192,7 @@ class Plant:
         sens, reading = wss.read(c.sensor, st.sensor, t, st.x2, noise_w)
         v_ref = max(0.0, c.vehicle.r_w * st.x1 + c.ref_speed_noise_std_mps * noise_v)
         if sens is not st.sensor:  # (an ideal sensor keeps no state; _replace costs more than a period's RK4 step)
-            st = PlantState(st.k, st.x1, st.x2, st.distance_m, st.brake_nm, sens)
+            st = PlantState(st.k, st.x1, st.x2, st.distance_m, st.brake_nm, sens, st.request_nm, st.pending)
         return st, Measurement(reading.omega_radps, reading.status, v_ref, c.driver.demand_at(t))
 
     def advance(self, st: PlantState, request_nm: float) -> tuple[PlantState, PeriodResult]:
@@ -198,8 +205,15 @@ class Plant:
         saturated = request != request_nm
         mu_peak0 = c.road.peak_at(t0, st.distance_m)
         scale = self.b2n_scale(t0)
-        n = substeps(veh, c.curve.slope0(mu_peak0), st.x1, T, c.min_substeps, c.h_kappa)
+        min_n = c.min_substeps if T <= c.max_substep_s else max(c.min_substeps, math.ceil(T / c.max_substep_s - 1e-9))
+        n = substeps(veh, c.curve.slope0(mu_peak0), st.x1, T, min_n, c.h_kappa)
         h = T / n
+        dead = c.actuator.dead_time_s
+        eff = request  # the request at the brake's input
+        pending = st.pending
+        if dead > 0.0:
+            pending = pending + ((t0 + dead, request),)
+            eff = st.request_nm
         x1, x2, dist, brake, sens = st.x1, st.x2, st.distance_m, st.brake_nm, st.sensor
         ideal, uniform, tone_wheel = self._ideal_actuator, self._uniform_road, self._tone_wheel
         rhs = self._rhs
@@ -211,14 +225,17 @@ class Plant:
             if not uniform:
                 mu_peak = c.road.peak_at(ts, dist)
             if not ideal:
-                b_next = c.actuator.advance(brake, request, h)
+                while pending and pending[0][0] <= ts + 1e-12:
+                    eff = pending[0][1]
+                    pending = pending[1:]
+                b_next = c.actuator.advance(brake, eff, h)
                 b_mid = 0.5 * (brake + b_next)
             n1, n2, dd = rk4_step(rhs, x1, x2, mu_peak, b_mid, scale, h)
             if tone_wheel:
                 sens = wss.track_edges(c.sensor, sens, ts, h, x2, n2)
             x1, x2, dist, brake = n1, n2, dist + dd, b_next
             torque_sum += b_mid
-        new = PlantState(st.k + 1, x1, x2, dist, brake, sens)
+        new = PlantState(st.k + 1, x1, x2, dist, brake, sens, eff, pending)
         return new, PeriodResult(torque_sum / n, mu_peak0, scale, n, saturated)
 
     def slip(self, st: PlantState) -> float:

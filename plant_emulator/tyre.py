@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from scenarios.common import BURCKHARDT_COEFFS
+
 
 @dataclass(frozen=True, slots=True)
 class PaperCurve:
@@ -69,12 +71,7 @@ class BurckhardtCurve:
         return -m if lam < 0 else m
 
 
-# Burckhardt's surfaces (see BurckhardtCurve for the source).
-BURCKHARDT_SURFACES: dict[str, BurckhardtCurve] = {
-    "dry": BurckhardtCurve(1.2801, 23.99, 0.52),  # dry asphalt
-    "wet": BurckhardtCurve(0.857, 33.822, 0.347),  # wet asphalt
-    "snow": BurckhardtCurve(0.1946, 94.129, 0.0646),
-    "ice": BurckhardtCurve(0.05, 306.39, 0.001),
-}
+# Burckhardt's surfaces (the table and its source: scenarios.common.BURCKHARDT_COEFFS).
+BURCKHARDT_SURFACES: dict[str, BurckhardtCurve] = {name: BurckhardtCurve(*c) for name, c in BURCKHARDT_COEFFS.items()}
 
 AdhesionCurve = PaperCurve | BurckhardtCurve

@@ -70,3 +70,18 @@ def _copy(value: Any) -> Any:
     if isinstance(value, list):
         return [_copy(v) for v in value]
     return value
+
+
+SET_HELP = 'override a scenario key, TABLE.KEY=VALUE with the value as a file writes it (repeatable), e.g. --set vehicle.M_v="1950 kg"'
+
+
+def add_set_argument(parser: Any) -> None:
+    """``--set TABLE.KEY=VALUE`` (repeatable) on an argparse parser, as every command spells it."""
+    parser.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", dest="sets", help=SET_HELP)
+
+
+def load_with(name_or_path: str, sets: Iterable[str] = ()) -> Document:
+    """A scenario (built-in name or path) with the ``--set`` overrides applied."""
+    from .reader import load
+
+    return apply_overrides(load(name_or_path), list(sets))

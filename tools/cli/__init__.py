@@ -15,7 +15,7 @@ import sys
 from scenarios.reader import ScenarioError
 from tools.errors import BenchError
 
-COMMANDS = ("sim", "report", "run", "decode", "plot", "latency", "bench", "soak", "observability", "vcan")
+COMMANDS = ("sim", "report", "run", "verify", "decode", "plot", "latency", "bench", "soak", "observability", "vcan")
 
 
 def build_parser() -> argparse.ArgumentParser:

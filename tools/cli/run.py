@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 
 from scenarios.faults import KINDS, parse_fault
-from scenarios.reader import builtin_names, load
+from scenarios.overrides import add_set_argument, load_with
+from scenarios.reader import builtin_names
 
 from tools.rig.transport import choose
 
@@ -30,6 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cmd-timeout", type=float, default=1.0, help="lockstep: seconds the plant waits for each BrakeCmd")
     p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]",
                    help="inject a fault (repeatable; also [[faults]] in the scenario); kinds: " + ", ".join(KINDS))
+    add_set_argument(p)
     p.set_defaults(func=run)
 
 
@@ -38,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
 
     from scenarios.common import read_run
 
-    doc = load(args.scenario)
+    doc = load_with(args.scenario, args.sets)
     period = read_run(doc).period_s
     faults = tuple(parse_fault(f, period) for f in args.fault)
     transport = choose(args.interface, args.channel)
@@ -49,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     mode = args.mode or ("realtime" if transport.interface == "socketcan" else "lockstep")
     print(f"abs-bench run: {transport.reason}; mode {mode}{'' if args.mode else ' (default for this transport)'}", flush=True)
     result = run_bench(doc, transport, mode=mode, out=args.out, capture_format=args.format, seed=args.seed,
-                       cmd_timeout_s=args.cmd_timeout, faults=faults)  # fmt: skip
+                       cmd_timeout_s=args.cmd_timeout, faults=faults, sets=tuple(args.sets))  # fmt: skip
     print(json.dumps(result.summary, indent=2))
     for note in result.notes:
         print(f"abs-bench run: {note}")

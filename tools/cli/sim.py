@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from scenarios.reader import builtin_names, load
+from scenarios.overrides import add_set_argument, load_with
+from scenarios.reader import builtin_names
 
 
 
@@ -19,6 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
     p.add_argument("--no-bus-scaling", action="store_true",
                    help="feed the ECU unquantised values (default: round them as the DBC signals do)")  # fmt: skip
+    add_set_argument(p)
     p.set_defaults(func=run)
 
 
@@ -26,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from tools.sim.offline import bus_quantiser, simulate  # heavy imports (matplotlib) only when run
     from tools.analysis.results import write_results
 
-    doc = load(args.scenario)
+    doc = load_with(args.scenario, args.sets)
     result = simulate(doc, quantiser=None if args.no_bus_scaling else bus_quantiser(), seed=args.seed)
     summary = write_results(args.out, doc.name, result.columns, result.plant_cfg, result.ecu_cfg, result.stopped)
     print(json.dumps(summary, indent=2))

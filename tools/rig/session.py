@@ -132,8 +132,12 @@ def _wait_period(plant_record: Path, period: int, mode: str, t_start: float, per
 
 
 def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capture_format: str = ".log",
-              seed: int = 0, cmd_timeout_s: float = 1.0, faults: tuple[Fault, ...] = ()) -> BenchResult:  # fmt: skip
+              seed: int = 0, cmd_timeout_s: float = 1.0, faults: tuple[Fault, ...] = (),
+              sets: tuple[str, ...] = ()) -> BenchResult:  # fmt: skip
     """Run the scenario over the bus and write trace, params, summary, figure and capture.
+
+    ``doc`` is the scenario with ``sets`` (``--set TABLE.KEY=VALUE``) applied; both node
+    processes read the file and get the same ``--set`` arguments.
 
     Frame faults go to the plant (``--fault``); ``ecu_kill`` kills the ECU process at its
     start (SIGKILL) and starts a new one after its duration; ``plant_kill`` kills the plant.
@@ -164,11 +168,12 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         capture = Capture(out / f"capture{capture_format}", transport.bus_kwargs())
         bench_bus = capture.bus  # the bench sends on its capture connection: one hub client fewer
         scenario = str(doc.path)
+        set_args = [a for o in sets for a in ("--set", o)]
 
         def start_ecu(i: int) -> NodeProcess:
             name = "ecu" if i == 0 else f"ecu-{i}"
             node = NodeProcess("abs-ecu" if i == 0 else f"abs-ecu (restart {i})",
-                               [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args,
+                               [sys.executable, "-m", "ecu.node", "--scenario", scenario, *set_args, *bus_args,
                                 "--record", str(out / f"{name}.f64")], out / f"{name}.txt").start()  # fmt: skip
             nodes.append(node)
             node.wait_ready()
@@ -178,7 +183,7 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         frame_faults = [f"{f.kind}@{f.start_s}s" + ("" if math.isinf(f.duration_s) else f"+{f.duration_s}s") + f":{f.arg}"
                         for f in faults if f.kind not in ("ecu_kill", "plant_kill")]  # fmt: skip
         plant = NodeProcess("abs-plant", [sys.executable, "-m", "plant_emulator.node", "--scenario", scenario,
-                                          *bus_args, "--mode", mode, "--seed", str(seed), "--wait-start",
+                                          *set_args, *bus_args, "--mode", mode, "--seed", str(seed), "--wait-start",
                                           "--cmd-timeout", str(cmd_timeout_s), "--record", str(out / "plant.f64"),
                                           *(a for f in frame_faults for a in ("--fault", f))],
                             out / "plant.txt").start()  # fmt: skip

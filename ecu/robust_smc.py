@@ -1,0 +1,140 @@
+"""The robust sliding-mode slip controller (``[controller] kind = "smc"``, the default).
+
+The paper's design (``ecu.sliding_controller``) computes its equivalent control from the
+nominal model at the present slip and relies on a switching gain above App. A's bound to
+cover the rest; its discrete limit k T / phi <= 1 and an equivalent control that assumes
+the torque acts at once make it lose the slip under a brake lag, a long ECU period or a
+car heavier than the model (issue 12's measurements). This design keeps the sliding
+variable s = lambda - lambda_d (16) and changes four things:
+
+* **slip target from the road estimate**: lambda_d = -margin lambda*(mu_road), the peak
+  slip of Burckhardt's surfaces (Kiencke and Nielsen 2005, Table 7.1) interpolated at the
+  observer's road-peak estimate (the best slip differs by surface: 0.03 on ice, 0.17 dry);
+  the scenario's schedule is used when ``slip_target = "schedule"``.
+* **equivalent control at the target**: the torque that holds lambda_d at equilibrium,
+  T_ff = (b2N mu_hat(lambda_d) + (1 + lambda_d) dx1)/b3 (eq. 14 with d lambda/dt = 0 and
+  dx1 the vehicle's deceleration in rad/s^2), with mu_hat the nominal curve scaled to the
+  road estimate. Below the peak the wheel's own slip dynamics are stable, so this term
+  alone brings the slip to the target from free rolling, at once and without feedback.
+* **a discrete reaching law** (W. Gao, Y. Wang and A. Homaifa, "Discrete-time variable
+  structure control systems", IEEE Trans. Ind. Electron. 42(2), 1995): s_{k+1} = (1 - q T)
+  s_k - eps T sat(s_k / phi), solved for the torque with the nominal b = b3 / x1, so the
+  feedback is (x1 / b3)(q s + eps sat(s / phi)): gain scheduling on speed, since the slip
+  dynamics scale with 1 / x1. q T <= q_max_T (< 1) keeps the discrete law convergent at
+  any period, and q is below 1 / (3 L) for the loop's delay L (ECU period, the brake's
+  believed lag and dead time, and a margin for what the ECU does not know), so 20 ms of
+  unknown lag and 5 ms of dead time do not make it oscillate.
+* **an integral of s** (PI-like sliding surface, critically damped: ki = q^2 / 4), frozen
+  while the request saturates further, which absorbs a wrong mass, inertia or radius.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .model import MIN_SPEED_RADPS, slip
+from .sliding_controller import ControllerOutput, SlidingControllerParams
+
+# Peak slip against peak adhesion of Burckhardt's surfaces (ice, snow, wet, dry; Kiencke
+# and Nielsen 2005, Table 7.1: the curves' maxima), the table a road-identifying ABS uses.
+PEAK_SLIP_TABLE: tuple[tuple[float, float], ...] = ((0.050, 0.031), (0.190, 0.061), (0.801, 0.131), (1.170, 0.170))
+
+
+def peak_slip(mu_road: float) -> float:
+    """|lambda*| at road peak adhesion mu_road, linear between the table's surfaces, held beyond."""
+    tab = PEAK_SLIP_TABLE
+    if mu_road <= tab[0][0]:
+        return tab[0][1]
+    for (m0, l0), (m1, l1) in zip(tab, tab[1:]):
+        if mu_road <= m1:
+            return l0 + (l1 - l0) * (mu_road - m0) / (m1 - m0)
+    return tab[-1][1]
+
+
+@dataclass(frozen=True, slots=True)
+class RobustSmcParams:
+    """q [1/s] reaching rate of s; eps [1/s] switching rate; phi boundary layer [-];
+    margin: the target as a fraction of the peak slip; road_target: lambda_d from the road
+    estimate (else the schedule); delay_s: the loop delay the ECU believes in (its period,
+    the brake's lag and dead time) and unknown_delay_s the margin for the one it does not
+    know; q_max_T bounds q T, qL_max bounds q times the loop delay; ki_over_q2 the integral
+    gain ki = ki_over_q2 q^2; min_target the least |lambda_d| taken from the road estimate."""
+
+    q: float = 40.0
+    eps: float = 1.0
+    phi: float = 0.02
+    margin: float = 0.95
+    road_target: bool = True
+    delay_s: float = 0.0
+    unknown_delay_s: float = 0.025
+    q_max_T: float = 0.3
+    min_target: float = 0.08
+    qL_max: float = 1.0
+    ki_over_q2: float = 0.5
+
+
+class RobustSmcState:
+    __slots__ = ("z",)
+
+    z: float  # integral contribution [N m]
+
+    def __init__(self, z: float = 0.0) -> None:
+        self.z = z
+
+
+class RobustSmc:
+    """See the module doc; ``step`` is pure."""
+
+    def __init__(self, p: SlidingControllerParams, r: RobustSmcParams) -> None:
+        self.p = p
+        self.r = r
+        self.model = p.nominal_model()
+        T = p.period_s
+        L = T + r.delay_s + r.unknown_delay_s
+        q = r.q
+        if q * L > r.qL_max:
+            q = r.qL_max / L
+        if q * T > r.q_max_T:
+            q = r.q_max_T / T
+        self.q = q
+        self.ki = r.ki_over_q2 * q * q
+
+    def initial(self) -> RobustSmcState:
+        return RobustSmcState()
+
+    def target(self, lambda_d: float, mu_road: float) -> float:
+        """The slip target: from the road estimate, or the schedule's."""
+        if not self.r.road_target:
+            return lambda_d
+        mu = mu_road if mu_road == mu_road else self.model.mu_p  # NaN: the nominal road
+        # Never closer to zero than min_target: a speed estimate a few per cent off would
+        # otherwise read a rolling wheel as on target (ice, whose curve is flat past its
+        # 0.03 peak, loses nothing at 0.08; snow 0.4 %).
+        lam = self.r.margin * peak_slip(mu)
+        return -(lam if lam > self.r.min_target else self.r.min_target)
+
+    def step(self, st: RobustSmcState, x1: float, x2: float, lambda_d: float, dlambda_d: float = 0.0,
+             limit_nm: float | None = None, mu_road: float = float("nan")) -> tuple[RobustSmcState, ControllerOutput]:  # fmt: skip
+        p, m, r = self.p, self.model, self.r
+        lim = p.T_max if limit_nm is None or limit_nm > p.T_max else limit_nm
+        if lim < 0.0:
+            lim = 0.0
+        x1c = x1 if x1 > MIN_SPEED_RADPS else MIN_SPEED_RADPS
+        lam = slip(x1, x2)
+        lam_d = self.target(lambda_d, mu_road)
+        s = lam - lam_d
+        scale = mu_road / m.mu_p if mu_road == mu_road else 1.0
+        mu_now = -m.mu(lam) * scale  # adhesion magnitudes while braking
+        mu_d = -m.mu(lam_d) * scale
+        decel = m.b1N * mu_now + m.a1 * x1c * x1c  # -dx1/dt [rad/s^2]
+        t_ff = (m.b2N * mu_d + (1.0 + lam_d) * decel) / m.b3
+        sw = s / r.phi if -r.phi < s < r.phi else (1.0 if s > 0.0 else -1.0)
+        gain = x1c / m.b3
+        brake = t_ff + gain * (self.q * s + r.eps * sw) + st.z
+        saturated = brake < 0.0 or brake > lim
+        z = st.z
+        if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
+            z += p.period_s * gain * self.ki * s
+        brake = 0.0 if brake < 0.0 else (lim if brake > lim else brake)
+        return RobustSmcState(z), ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)

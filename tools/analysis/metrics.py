@@ -1,0 +1,121 @@
+"""Per-run metrics of a braking trace: pure functions over the trace's columns.
+
+A trace is the dict of numpy columns that ``abs-bench sim``, the lockstep run and the bus
+run all give (``t_s``, ``v_mps``, ``omega_v_radps``, ``omega_w_radps``, ``slip``,
+``slip_target``, ``mode``, ...). The definitions, with their sources, are those of the
+README's "Verification catalogue" section; ``tools.verify`` builds its verdicts on these
+and sweeps can reuse them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+KMH = 1.0 / 3.6  # [m/s] per km/h
+LOCK_SLIP = -0.98  # a wheel turning at 2 % of the vehicle's speed or less is locked (FMVSS 135: "100 % slip")
+LOCK_TOLERANCE_S = 0.1  # FMVSS 135 S7 and R13-H Annex 6: lock allowed above 15 km/h only for <= 0.1 s
+LOCK_MIN_SPEED_MPS = 15.0 * KMH  # below 15 km/h a lock is allowed (R13-H Annex 6, FMVSS 135)
+
+
+def stopped(trace: dict[str, np.ndarray], stop_speed_mps: float) -> bool:
+    """The car came below ``stop_speed_mps``: a run's last row is the period at whose end
+    the speed fell below it, so its speed lies within one period's decrement of it."""
+    v = trace["v_mps"]
+    if len(v) < 2:
+        return False
+    step = max(0.0, float(v[-2] - v[-1]))
+    return bool(v[-1] < stop_speed_mps + 1.5 * step + 1e-9)
+
+
+def stop_distance_m(trace: dict[str, np.ndarray]) -> float:
+    """The distance travelled over the run [m]."""
+    return float(trace["distance_m"][-1])
+
+
+def limit_with_drag_m(v0_mps: float, mu_peak: float, g: float, C_v: float, M_v: float) -> float:
+    """The shortest stop from v0 at the road's peak adhesion with wind drag F = C_v v^2:
+    M dv/dt = -(mu M g + C_v v^2) integrates to ln(1 + c v0^2 / (mu g)) / (2 c), c = C_v / M_v;
+    v0^2 / (2 mu g) without drag."""
+    c = C_v / M_v
+    if c <= 0.0:
+        return v0_mps * v0_mps / (2.0 * mu_peak * g)
+    return math.log(1.0 + c * v0_mps * v0_mps / (mu_peak * g)) / (2.0 * c)
+
+
+def stop_ratio(trace: dict[str, np.ndarray], limit_m: float) -> float:
+    """Stop distance over the physical limit (1.0: the limit; below 1 cannot happen with drag)."""
+    return stop_distance_m(trace) / limit_m
+
+
+def max_lock_s(trace: dict[str, np.ndarray], min_speed_mps: float = LOCK_MIN_SPEED_MPS,
+               lock_slip: float = LOCK_SLIP, after_s: float = 0.0) -> float:  # fmt: skip
+    """The longest stretch [s] during which the wheel is locked (true slip <= ``lock_slip``)
+    while the car is faster than ``min_speed_mps``, from ``after_s`` on."""
+    t, v, lam = trace["t_s"], trace["v_mps"], trace["slip"]
+    if len(t) < 2:
+        return 0.0
+    dt = float(t[1] - t[0])
+    locked = (lam <= lock_slip) & (v > min_speed_mps) & (t >= after_s)
+    longest = run = 0
+    for x in locked:
+        run = run + 1 if x else 0
+        longest = max(longest, run)
+    return longest * dt
+
+
+def slip_rms(trace: dict[str, np.ndarray], min_speed_mps: float = 1.0) -> float:
+    """RMS of the true slip's error against the ECU's target while ABS is active (mode 1)
+    and the car is above ``min_speed_mps`` (NaN: never active)."""
+    sel = (trace["mode"] == 1) & (trace["v_mps"] > min_speed_mps)
+    if not np.any(sel):
+        return float("nan")
+    e = trace["slip"][sel] - trace["slip_target"][sel]
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def crossing_time_s(trace: dict[str, np.ndarray], speed_mps: float) -> float:
+    """When the true speed first falls to ``speed_mps`` [s], interpolated (NaN: never)."""
+    t, v = trace["t_s"], trace["v_mps"]
+    idx = np.flatnonzero(v <= speed_mps)
+    if not len(idx):
+        return float("nan")
+    i = int(idx[0])
+    if i == 0:
+        return float(t[0])
+    f = (v[i - 1] - speed_mps) / (v[i - 1] - v[i])
+    return float(t[i - 1] + f * (t[i] - t[i - 1]))
+
+
+def braking_rate_z(trace: dict[str, np.ndarray], g: float, v_from_mps: float = 45.0 * KMH,
+                   v_to_mps: float = 15.0 * KMH) -> float:  # fmt: skip
+    """z_AL of R13-H Annex 6: the mean braking rate (deceleration over g) from the time
+    t_m the car takes to slow from 45 to 15 km/h, z = (v_from - v_to) / (g t_m) = 0.849 / t_m."""
+    t1, t2 = crossing_time_s(trace, v_from_mps), crossing_time_s(trace, v_to_mps)
+    if not (t2 > t1):
+        return float("nan")
+    return (v_from_mps - v_to_mps) / (g * (t2 - t1))
+
+
+def adhesion_utilisation(trace: dict[str, np.ndarray], g: float, k_M: float) -> float:
+    """epsilon = z_AL / k_M (R13-H Annex 6, 1.1): the braking rate with ABS over k_M, the
+    peak braking rate the road allows (its peak adhesion)."""
+    return braking_rate_z(trace, g) / k_M
+
+
+def decel_rise_time_s(trace: dict[str, np.ndarray], after_s: float, level_mps2: float, window_s: float = 0.05) -> float:
+    """After ``after_s``, the time [s] until the vehicle's deceleration, averaged over
+    ``window_s``, first reaches ``level_mps2`` (NaN: never before the car is below 15 km/h)."""
+    t, v = trace["t_s"], trace["v_mps"]
+    if len(t) < 3:
+        return float("nan")
+    dt = float(t[1] - t[0])
+    n = max(1, int(round(window_s / dt)))
+    i0 = int(np.searchsorted(t, after_s))
+    for i in range(i0 + n, len(t)):
+        if v[i] < LOCK_MIN_SPEED_MPS:
+            break
+        if (v[i - n] - v[i]) / (t[i] - t[i - n]) >= level_mps2:
+            return float(t[i] - after_s)
+    return float("nan")

@@ -1,0 +1,1 @@
+"""``abs-bench verify``: the regulation-style test catalogue (``catalogue``) and its runner."""
