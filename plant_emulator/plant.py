@@ -216,6 +216,7 @@ class Plant:
             eff = st.request_nm
         x1, x2, dist, brake, sens = st.x1, st.x2, st.distance_m, st.brake_nm, st.sensor
         ideal, uniform, tone_wheel = self._ideal_actuator, self._uniform_road, self._tone_wheel
+        step_only = c.actuator.tau_s == 0.0 and math.isinf(c.actuator.rate_nm_per_s)
         rhs = self._rhs
         torque_sum = 0.0
         mu_peak = mu_peak0
@@ -229,7 +230,9 @@ class Plant:
                     eff = pending[0][1]
                     pending = pending[1:]
                 b_next = c.actuator.advance(brake, eff, h)
-                b_mid = 0.5 * (brake + b_next)
+                # A lag or rate limit moves the torque through the substep (its midpoint); a
+                # pure dead time steps it at the substep's start.
+                b_mid = 0.5 * (brake + b_next) if step_only is False else b_next
             n1, n2, dd = rk4_step(rhs, x1, x2, mu_peak, b_mid, scale, h)
             if tone_wheel:
                 sens = wss.track_edges(c.sensor, sens, ts, h, x2, n2)

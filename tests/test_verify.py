@@ -1,0 +1,143 @@
+"""Issue 12: truth and belief apart, dead time, long ECU periods, the controllers behind one
+interface, the per-run metrics and ``abs-bench verify``'s catalogue and verdicts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ecu.config import ecu_config
+from plant_emulator.config import plant_config
+from plant_emulator.plant import Plant
+from scenarios.overrides import load_with
+from scenarios.reader import ScenarioError
+from tools.analysis import metrics
+from tools.cli import main
+from tools.sim.offline import bus_quantiser, simulate
+from tools.verify.catalogue import catalogue
+from tools.verify.runner import run_catalogue, trace_of
+
+NOMINAL = ('ecu.vehicle.M_v="1500 kg"', 'ecu.vehicle.J_w="1.0 kg m^2"', 'ecu.vehicle.r_w="0.3 m"')
+
+
+def test_the_ecu_reads_its_calibration_and_the_plant_the_truth():
+    doc = load_with("dry", ['vehicle.M_v="1950 kg"', *NOMINAL])
+    assert plant_config(doc).vehicle.M_v == pytest.approx(1950.0)
+    ctrl = ecu_config(doc).core.controller.p
+    assert ctrl.r_w_over_M_v == pytest.approx(0.3 / 1500.0)  # the ECU's car is the calibrated one
+    # A key absent from [ecu.vehicle] is the plant's value.
+    assert ecu_config(load_with("dry", ['vehicle.M_v="1950 kg"'])).core.controller.p.r_w_over_M_v == pytest.approx(0.3 / 1950)
+
+
+@pytest.mark.parametrize("sets,words", [
+    (['ecu.vehicle.M_v="-5 kg"'], "[ecu.vehicle] M_v: must be > 0"),
+    (['ecu.vehicle.nosuch=1'], "[ecu.vehicle] nosuch: unknown key"),
+    (['ecu.actuator.tau=10'], "[ecu.actuator] tau: missing unit"),
+    (['ecu.vehicl.M_v="1 kg"'], "[ecu] vehicl: unknown key"),
+    (['controller.kind="pid"'], "[controller] kind: 'pid' is not one of smc, paper, bangbang, rule-based, off"),
+    (['actuator.dead_time="1 s"'], "[actuator] dead_time: must be <= 0.1"),
+])  # fmt: skip
+def test_bad_calibration_keys_get_one_line_errors(sets, words):
+    with pytest.raises(ScenarioError) as exc:
+        doc = load_with("dry", sets)
+        plant_config(doc)
+        ecu_config(doc)
+    assert words in str(exc.value) and "\n" not in str(exc.value) and "--set" in str(exc.value)
+
+
+def test_dead_time_delays_the_request_by_its_length():
+    doc = load_with("dry", ['actuator.dead_time="5 ms"', 'initial.slip0=0.0'])
+    plant = Plant(plant_config(doc))
+    st = plant.initial()
+    torques = []
+    for _ in range(10):
+        st, res = plant.advance(st, 1000.0)
+        torques.append(res.brake_mean_nm)
+    assert torques[:5] == [0.0] * 5 and torques[5] == pytest.approx(1000.0)
+
+
+@pytest.mark.parametrize("period", ["10 ms", "20 ms"])
+def test_long_ecu_periods_integrate_finely_and_stop(period):
+    run = simulate(load_with("wet", [f'run.period="{period}"', 'observer.feedback="sliding"']), quantiser=bus_quantiser())
+    assert run.stopped
+    assert np.all(run.columns["substeps"] >= round(float(period.split()[0])))  # h <= 1 ms
+
+
+@pytest.mark.parametrize("kind", ["smc", "paper", "bangbang", "rule-based", "off"])
+def test_every_controller_runs_on_the_bus_with_the_same_diagnostics(kind):
+    from tools.sim.lockstep import run_lockstep
+
+    doc = load_with("wet", [f'controller.kind="{kind}"', 'observer.feedback="sliding"'])
+    run = run_lockstep(doc)
+    c = run.trace()
+    assert metrics.stopped(c, 0.5)
+    assert run.fault_memory is not None and run.ecu is not None and run.ecu.handled == len(c["t_s"])
+
+
+def test_off_locks_the_wheel_and_the_smc_does_not():
+    off = simulate(load_with("wet", ['controller.kind="off"', 'observer.feedback="sliding"'])).columns
+    smc = simulate(load_with("wet", ['controller.kind="smc"', 'observer.feedback="sliding"'])).columns
+    assert metrics.max_lock_s(off) > 1.0 and metrics.max_lock_s(smc) == 0.0
+    assert metrics.stop_distance_m(smc) < metrics.stop_distance_m(off)
+
+
+def test_metrics_on_a_made_up_trace():
+    t = np.arange(0.0, 3.0, 0.001)
+    v = np.maximum(0.0, 20.0 - 8.0 * t)
+    lam = np.where((t > 1.0) & (t < 1.3), -1.0, -0.1)
+    tr = {"t_s": t, "v_mps": v, "slip": lam, "distance_m": np.cumsum(v) * 0.001,
+          "mode": np.ones_like(t), "slip_target": np.full_like(t, -0.1)}  # fmt: skip
+    assert metrics.max_lock_s(tr) == pytest.approx(0.3, abs=0.002)
+    assert metrics.braking_rate_z(tr, 9.81) == pytest.approx(8.0 / 9.81, rel=1e-3)
+    assert metrics.limit_with_drag_m(20.0, 0.8, 9.81, 0.0, 1500.0) == pytest.approx(400 / (2 * 0.8 * 9.81))
+    assert metrics.limit_with_drag_m(20.0, 0.8, 9.81, 0.4, 1500.0) < 400 / (2 * 0.8 * 9.81)
+
+
+def test_the_catalogue_names_and_the_lockstep_equals_the_cores():
+    names = [t.name for t in catalogue()]
+    assert "adhesion_utilisation_high" in names and "adhesion_utilisation_low" in names
+    test = next(t for t in catalogue() if t.name == "adhesion_utilisation_high")
+    bus, _ = trace_of(test, "smc", "lockstep")
+    cores, _ = trace_of(test, "smc", "offline")
+    assert np.array_equal(bus["v_mps"], cores["v_mps"])
+
+
+def test_smc_adhesion_utilisation_is_at_least_0_90_on_both_surfaces():
+    res = run_catalogue(["smc"], "lockstep", names=["adhesion_utilisation_high", "adhesion_utilisation_low"])
+    assert all(r.verdict.value >= 0.90 and r.verdict.passed for r in res)
+
+
+def test_verify_writes_json_and_markdown_and_exits_1_on_a_failure(tmp_path, capsys):
+    # "off" locks the wheels: its no-lock test fails; the SMC's passes.
+    rc = main(["verify", "--controller", "smc", "--controller", "off", "--test", "no_lock_high_40kmh", "--out", str(tmp_path)])
+    doc = json.loads((tmp_path / "verify.json").read_text())
+    assert rc == 1 and doc["passed"] is False
+    verdicts = {t["controller"]: t for t in doc["tests"]}
+    assert verdicts["smc"]["passed"] and not verdicts["off"]["passed"]
+    assert set(verdicts["smc"]) >= {"name", "controller", "passed", "value", "limit", "unit"}
+    assert "| no_lock_high_40kmh |" in (tmp_path / "verify.md").read_text()
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["verify", "--test", "nosuch", "--out", "X"], "--test nosuch: no such test"),
+    (["verify", "--set", "vehicle.M_v", "--out", "X"], "expected TABLE.KEY=VALUE"),
+    (["sim", "--scenario", "dry", "--set", "ecu.vehicle.M_v=oops", "--out", "X"], "[ecu.vehicle] M_v"),
+])  # fmt: skip
+def test_bad_flags_get_one_line_errors(argv, words, capsys, tmp_path):
+    argv = [a if a != "X" else str(tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err
+
+
+@pytest.mark.parametrize("surface", ["dry", "wet"])
+@pytest.mark.parametrize("name", ["nominal", "J_w -10 %", "J_w +10 %", "ECU period 10 ms"])
+def test_envelope_corners_that_hold(surface, name):
+    """The corners of issue 12's envelope the SMC holds today (README, "Robustness envelope"):
+    the stop completes, no lock above 15 km/h beyond 0.1 s, within 10 % of the limit."""
+    from tools.verify.envelope import CORNERS, corner
+
+    stopped, lock, ratio = corner(surface, CORNERS[name])
+    assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio <= 1.10
