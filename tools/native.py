@@ -45,8 +45,8 @@ from typing import Any, TextIO
 # copy and the Makefile all follow this tuple.
 MODULES: tuple[str, ...] = (
     "dbc/codec.py", "dbc/e2e.py", "dbc/rawcan.py", "dbc/sequence.py",
-    "ecu/bus_node.py", "ecu/core.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/model.py", "ecu/observer.py",
-    "ecu/record.py", "ecu/shell.py", "ecu/sliding_controller.py", "ecu/sliding_observer.py", "ecu/supervisor.py",
+    "ecu/baselines.py", "ecu/bus_node.py", "ecu/controller.py", "ecu/core.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/model.py", "ecu/observer.py",
+    "ecu/record.py", "ecu/robust_smc.py", "ecu/shell.py", "ecu/sliding_controller.py", "ecu/sliding_observer.py", "ecu/supervisor.py",
     "plant_emulator/actuator.py", "plant_emulator/bus_node.py", "plant_emulator/dynamics.py", "plant_emulator/plant.py",
     "plant_emulator/record.py", "plant_emulator/road.py", "plant_emulator/sensor.py", "plant_emulator/shell.py",
     "plant_emulator/tyre.py", "tools/sim/lockstep.py",
