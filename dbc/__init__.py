@@ -18,6 +18,7 @@ from .codec import (
     Receiver,
     Rejected,
     Rejection,
+    Transmitter,
     frame_id,
     get_codec,
     quantise,
@@ -26,13 +27,16 @@ from .codec import (
 from .database import DBC_PATH, cycle_time_ms, e2e_data_ids, load_database, send_type
 from .e2e import E2EStatus, P2Checker, Profile2, check_counter, reference_crc
 from .layout import LayoutError
+from .secoc import KeyFileError, SecOC, SecOCStatus, keygen, load_key, wall_clock_us
 from .messages import (
     MESSAGE_TYPES,
     BenchCommand,
     BenchControl,
     BenchMode,
+    BenchReason,
     BrakeCmd,
     EcuDiag,
+    IdsKind,
     EcuMode,
     EcuStatus,
     FaultFlag,
@@ -66,6 +70,15 @@ __all__ = [
     "BenchCommand",
     "BenchControl",
     "BenchMode",
+    "BenchReason",
+    "IdsKind",
+    "KeyFileError",
+    "SecOC",
+    "SecOCStatus",
+    "Transmitter",
+    "keygen",
+    "load_key",
+    "wall_clock_us",
     "BrakeCmd",
     "Codec",
     "E2EStatus",

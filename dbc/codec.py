@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 from cantools.database.can import Database, Message
 
 from .database import cycle_time_ms, e2e_data_ids, load_database, send_type
-from .e2e import E2EStatus, P2Checker, Profile2
+from .e2e import E2EStatus, P2Checker, Profile2, check_counter
+from .secoc import SecOC, SecOCLayout, SecOCRx, SecOCStatus, SecOCTx, secoc_layout, secoc_signals
 from .layout import (
     Field,
     LayoutError,
@@ -55,6 +56,8 @@ class Rejection(enum.Enum):
     REPEATED_COUNTER = "repeated E2E counter"
     SKIPPED_COUNTER = "skipped E2E counter"
     OUT_OF_RANGE = "value out of range or not in its value table"
+    BAD_MAC = "SecOC authenticator did not verify"  # forged (no key), or corrupted past the CRC
+    STALE_FRESHNESS = "SecOC freshness not newer than the last accepted, or too old"  # a replay
 
 
 class Rejected(NamedTuple):
@@ -76,6 +79,9 @@ _E2E_OK = E2EStatus.OK  # module constant: Enum class attribute access is slow o
 # INITIAL): the ECU must answer the plant's very first WheelSpeed, and after a timeout the
 # first good frame resynchronises at once. Its CRC has been checked all the same.
 _E2E_INITIAL = E2EStatus.INITIAL
+_SECOC_OK = SecOCStatus.OK
+_REASON_OF_SECOC = {SecOCStatus.BAD_MAC: Rejection.BAD_MAC, SecOCStatus.STALE: Rejection.STALE_FRESHNESS}
+FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)  # CAN FD payload sizes above 8 bytes
 
 
 class MessageSpec:
@@ -83,7 +89,7 @@ class MessageSpec:
 
     __slots__ = (
         "message", "name", "frame_id", "length", "frame_type", "fields", "e2e",
-        "cycle_time_ms", "send_type", "pack", "unpack",
+        "cycle_time_ms", "send_type", "pack", "unpack", "secoc", "is_fd",
     )
 
     def __init__(self, message: Message, frame_type: type) -> None:
@@ -94,14 +100,18 @@ class MessageSpec:
         self.frame_type = frame_type
         self.cycle_time_ms = cycle_time_ms(message)
         self.send_type = send_type(message)
-        if message.is_extended_frame or message.is_fd or message.length != 8:
-            raise LayoutError(f"{self.name}: the contract uses classic 8-byte standard frames")
+        self.is_fd: bool = message.is_fd
+        if message.is_extended_frame or (message.length not in FD_LENGTHS if message.is_fd else message.length != 8):
+            raise LayoutError(f"{self.name}: the contract uses standard frames of 8 bytes (classic) or an FD size")
         data_ids = e2e_data_ids(message)
         skip: frozenset[str] = frozenset()
         self.e2e: Profile2 | None = None
         if data_ids is not None:
             self.e2e = Profile2(data_ids)
             skip = frozenset({self._check_e2e_layout()})
+        self.secoc: SecOCLayout | None = secoc_layout(message)
+        if self.secoc is not None:
+            skip |= secoc_signals(message)
         self.fields: tuple[Field, ...] = tuple(message_fields(message, frame_type, skip))
         self.pack: Callable[[Any], int] = make_pack(list(self.fields), frame_type)
         self.unpack: Callable[[int], Any] = make_unpack(list(self.fields), frame_type)
@@ -115,14 +125,15 @@ class MessageSpec:
         return crc.name
 
     def encode(self, frame: Any) -> bytes:
-        """The 8-byte payload of ``frame`` (CRC applied for E2E messages)."""
+        """The payload of ``frame`` (CRC applied for E2E messages); a secured message's
+        freshness and authenticator are left 0 (:class:`Transmitter` fills them)."""
         try:
             w = self.pack(frame)
         except KeyError as exc:
             raise ValueError(f"{self.name}: {exc.args[0]!r} is not in its value table") from None
         if self.e2e is not None:
             w |= self.e2e.crc(w.to_bytes(8, "little"))
-        return w.to_bytes(8, "little")
+        return w.to_bytes(self.length, "little")
 
     def decode(self, data: bytes | bytearray) -> Any:
         """Stateless decode: DLC, CRC and ranges, no counter check (for loggers and tools)."""
@@ -178,9 +189,14 @@ class Codec:
             return Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
         return spec.decode(data)  # type: ignore[no-any-return]
 
-    def receiver(self, accept: Iterable[type] | None = None) -> Receiver:
-        """A stateful receiver for the frame types one node reads (default: all)."""
-        return Receiver(self, accept)
+    def receiver(self, accept: Iterable[type] | None = None, secoc: SecOC | None = None) -> Receiver:
+        """A stateful receiver for the frame types one node reads (default: all); with
+        ``secoc`` every secured message is verified (without: its trailer is ignored)."""
+        return Receiver(self, accept, secoc)
+
+    def transmitter(self, secoc: SecOC | None) -> Transmitter:
+        """The sending side: ``encode`` with the SecOC freshness and authenticator filled in."""
+        return Transmitter(self, secoc)
 
     def quantise(self, message_name: str, signal_name: str, value: float) -> float:
         """The value of a signal as a receiver decodes it after this codec encoded it."""
@@ -207,39 +223,57 @@ class Receiver:
     the DBC are rejected as UNKNOWN_ID. Pure: no I/O, no clock.
     """
 
-    __slots__ = ("_entries", "_ignored", "_checkers")
+    __slots__ = ("_entries", "_ignored", "_checkers", "_clock", "_auth")
 
-    def __init__(self, codec: Codec, accept: Iterable[type] | None = None) -> None:
+    def __init__(self, codec: Codec, accept: Iterable[type] | None = None, secoc: SecOC | None = None) -> None:
         wanted = set(codec._by_type) if accept is None else set(accept)
         unknown = wanted - set(codec._by_type)
         if unknown:
             raise KeyError(f"not a message of the contract: {sorted(t.__name__ for t in unknown)}")
         self._checkers: dict[type, P2Checker] = {}
-        # per identifier: (spec, checker or None); tuples keep the hot path to local loads
-        self._entries: dict[int, tuple[MessageSpec, P2Checker | None]] = {}
+        # per identifier: (spec, E2E checker, SecOC receiver); tuples keep the hot path to local loads
+        self._entries: dict[int, tuple[MessageSpec, P2Checker | None, SecOCRx | None]] = {}
+        self._clock = None if secoc is None else secoc.clock_us
+        self._auth: dict[type, SecOCRx] = {}
         for spec in codec.specs:
             if spec.frame_type not in wanted:
                 continue
             checker = None if spec.e2e is None else P2Checker(spec.e2e)
             if checker is not None:
                 self._checkers[spec.frame_type] = checker
-            self._entries[spec.frame_id] = (spec, checker)
+            auth = None if secoc is None or spec.secoc is None else secoc.rx(spec.secoc)
+            if auth is not None:
+                self._auth[spec.frame_type] = auth
+            self._entries[spec.frame_id] = (spec, checker, auth)
         self._ignored = frozenset(s.frame_id for s in codec.specs) - set(self._entries)
 
     def receive(
         self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False
     ) -> Frame | Rejected | None:
-        """Check and decode one received data frame. Never raises."""
+        """Check and decode one received data frame. Never raises.
+
+        Order: identifier, length, E2E CRC, SecOC (authenticator, then freshness), E2E
+        counter, ranges. A frame that fails the CRC or SecOC moves neither the counter
+        nor the freshness reference, so a forged frame cannot push out genuine ones.
+        """
         entry = self._entries.get(arbitration_id)
         if entry is None or is_extended_id:
             if not is_extended_id and arbitration_id in self._ignored:
                 return None
             return Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
-        spec, checker = entry
-        if len(data) != 8:
+        spec, checker, auth = entry
+        if len(data) != spec.length:
             return Rejected(arbitration_id, Rejection.WRONG_DLC, spec.name)
+        if checker is not None and checker.profile.crc(data) != data[0]:
+            return Rejected(arbitration_id, Rejection.BAD_CRC, spec.name)
+        if auth is not None:
+            clock = self._clock
+            assert clock is not None
+            verdict = auth.check(data, clock())
+            if verdict is not _SECOC_OK:
+                return Rejected(arbitration_id, _REASON_OF_SECOC[verdict], spec.name)
         if checker is not None:
-            status = checker.check(data)
+            status, checker.reference = check_counter(checker.reference, data[1] & 0x0F)
             if status is not _E2E_OK and status is not _E2E_INITIAL:
                 return Rejected(arbitration_id, _REASON_OF_STATUS[status], spec.name)
         try:
@@ -253,6 +287,11 @@ class Receiver:
             return None
         return self.receive(msg.arbitration_id, msg.data, msg.is_extended_id)
 
+    def freshness(self, frame_type: type) -> int:
+        """The last accepted SecOC freshness of a message (its sender's send time in us), 0 if none."""
+        auth = self._auth.get(frame_type)
+        return 0 if auth is None or auth.reference is None else auth.reference
+
     def checker(self, frame_type: type) -> P2Checker:
         """The E2E state of one message (KeyError if it is not an accepted E2E message)."""
         return self._checkers[frame_type]
@@ -262,6 +301,34 @@ class Receiver:
         for t, checker in self._checkers.items():
             if frame_type is None or t is frame_type:
                 checker.reset()
+
+
+class Transmitter:
+    """A node's sending side: :meth:`Codec.encode` plus, for secured messages, the SecOC
+    freshness and truncated authenticator (one :class:`dbc.secoc.SecOCTx` per data ID).
+    Without ``secoc`` the trailer stays 0: the unauthenticated baseline of the benchmark."""
+
+    __slots__ = ("codec", "_by_type", "_clock")
+
+    def __init__(self, codec: Codec, secoc: SecOC | None) -> None:
+        self.codec = codec
+        self._clock = None if secoc is None else secoc.clock_us
+        self._by_type: dict[type, tuple[MessageSpec, SecOCTx | None]] = {
+            s.frame_type: (s, None if secoc is None or s.secoc is None else secoc.tx(s.secoc)) for s in codec.specs
+        }
+
+    def encode(self, frame: Frame, now_us: int = 0) -> tuple[int, bytes]:
+        """(arbitration ID, payload) of a frame, authenticated if its message is secured;
+        ``now_us``: when it will be sent (its freshness), default the SecOC clock's now."""
+        spec, tx = self._by_type[type(frame)]
+        data = spec.encode(frame)
+        if tx is not None:
+            if not now_us:
+                clock = self._clock
+                assert clock is not None
+                now_us = clock()
+            data = tx.protect(data, now_us)
+        return spec.frame_id, data
 
 
 def _of_float(q: Callable[[Any], Any]) -> Callable[[Any], Any]:
@@ -296,9 +363,14 @@ def quantise(message_name: str, signal_name: str, value: float) -> float:
 
 
 def to_message(arbitration_id: int, data: bytes | bytearray) -> can.Message:
-    """A python-can message for ``codec.encode(...)``: standard identifier, DLC 8."""
+    """A python-can message for ``codec.encode(...)``: standard identifier; longer than 8
+    bytes is a CAN FD frame with bit-rate switch (as the DBC declares those messages)."""
     import can  # only here: the codec itself does not depend on python-can
 
+    n = len(data)
+    if n > 8:
+        return can.Message(arbitration_id=arbitration_id, is_extended_id=False, dlc=n, data=data, is_fd=True,
+                           bitrate_switch=True)  # fmt: skip
     # Positional (timestamp, arbitration_id, is_extended_id, is_remote_frame, is_error_frame,
     # channel, dlc, data): a third cheaper than keywords, and this runs for every frame sent.
     return can.Message(0.0, arbitration_id, False, False, False, None, 8, data)

@@ -63,6 +63,25 @@ class BenchMode(enum.IntEnum):
     LOCKSTEP = 1  # the plant advances one period per received BrakeCmd
 
 
+class BenchReason(enum.IntEnum):
+    """BenchControl.BenchReason: why a command was sent (a node logs every STOP and RESET with it)."""
+
+    UNSPECIFIED = 0
+    RUN_COMPLETE = 1  # abs-bench ends a run normally: the plant has finished
+    INTERRUPTED = 2  # Ctrl-C or SIGTERM of the bench
+    NODE_FAILED = 3  # another node failed
+    OPERATOR = 4  # sent by hand
+
+
+class IdsKind(enum.IntEnum):
+    """EcuDiag.IdsLastKind: what the intrusion detection noticed (dbc/intrusion.py)."""
+
+    NONE = 0
+    TOO_FAST = 1  # a periodic identifier arriving faster than its DBC cycle time
+    COUNTER_CLASH = 2  # two frames with the same E2E counter and different data
+    AUTH_BURST = 3  # authenticated frames failing in a burst
+
+
 class FaultFlag(enum.IntFlag):
     """Bits of EcuStatus.FaultFlags and BrakeCmd.EcuFaultFlags (documented in the DBC comment)."""
 
@@ -113,6 +132,7 @@ class BenchControl(NamedTuple):
     bench_mode: BenchMode
     bench_cmd_seq: int
     scenario_id: int
+    bench_reason: BenchReason = BenchReason.UNSPECIFIED
 
 
 class EcuStatus(NamedTuple):
@@ -138,6 +158,13 @@ class EcuDiag(NamedTuple):
     rej_out_of_range: int
     wheel_speed_timeouts: int
     late_periods: int
+    rej_bad_mac: int = 0
+    rej_stale_freshness: int = 0
+    rej_bench_rule: int = 0
+    stale_dropped: int = 0
+    ids_events: int = 0
+    ids_last_id: int = 0
+    ids_last_kind: IdsKind = IdsKind.NONE
 
 
 class PlantTruth(NamedTuple):

@@ -3,6 +3,9 @@ a python-can ``socketcan`` bus.
 
 python-can opens, configures and closes every bus. On socketcan (without filters) a node
 then writes and reads ``struct can_frame`` on that bus's own socket, as can-utils do.
+CAN FD frames (the SecOC-secured control messages are 16 bytes) are ``struct canfd_frame``
+(72 bytes, the socket has ``CAN_RAW_FD_FRAMES`` on: python-can's ``fd=True``, see
+``dbc.bus.open_bus``); the kernel tells the two apart by the size written or read.
 Written by hand because python-can's ``SocketcanBus.send`` and ``recv`` run some fifty
 lines of Python per frame (a ``can.Message``, its checks, a timestamp) that a node with a
 1 ms deadline does not need: inside the QEMU guest they cost 235 us and 264 us a frame
@@ -22,7 +25,11 @@ import can
 from .codec import to_message
 
 _FRAME: Final = struct.Struct("=IB3x8s")  # struct can_frame: can_id, len, 3 pad bytes, data[8]
+_FDFRAME: Final = struct.Struct("=IBB2x64s")  # struct canfd_frame: can_id, len, flags, 2 reserved, data[64]
 _HEAD: Final = struct.Struct("=IB")
+CAN_MTU: Final = 16
+CANFD_BRS: Final = 0x01  # canfd_frame.flags: bit-rate switch (the DBC's CANFD_BRS)
+CANFD_FDF: Final = 0x04  # canfd_frame.flags: this is an FD frame (kernel >= 6.2 sets it; older ignore it)
 CAN_EFF_FLAG: Final = 0x80000000
 CAN_RTR_FLAG: Final = 0x40000000
 CAN_ERR_FLAG: Final = 0x20000000
@@ -32,6 +39,7 @@ CANFD_MTU: Final = 72  # read whole whatever comes, a CAN FD frame too
 EXTENDED: Final = 1
 ERROR: Final = 2
 REMOTE: Final = 4
+FD: Final = 8  # a CAN FD frame (as read; a node's frames longer than 8 bytes are sent as FD)
 
 
 class CanFrame:
@@ -59,7 +67,7 @@ def flags_of(msg: can.Message) -> int:
     """The CanFrame flags of a python-can message."""
     return (EXTENDED if msg.is_extended_id else 0) | (ERROR if msg.is_error_frame else 0) | (
         REMOTE if msg.is_remote_frame else 0
-    )
+    ) | (FD if msg.is_fd else 0)
 
 
 def frame_of(msg: can.Message) -> CanFrame:
@@ -69,7 +77,7 @@ def frame_of(msg: can.Message) -> CanFrame:
 
 def message_of(frame: CanFrame) -> can.Message:
     """A node's frame as a python-can message (error and remote frames and extended IDs too)."""
-    f = frame.flags
+    f = frame.flags & ~FD  # an FD frame is told by its length (dbc.codec.to_message)
     if not f:
         return to_message(frame.arbitration_id, frame.data)
     return can.Message(arbitration_id=frame.arbitration_id, data=bytes(frame.data), dlc=len(frame.data),
@@ -96,11 +104,16 @@ def decode_frame(buf: bytes) -> CanFrame:
     flags = (EXTENDED if can_id & CAN_EFF_FLAG else 0) | (ERROR if can_id & CAN_ERR_FLAG else 0) | (
         REMOTE if can_id & CAN_RTR_FLAG else 0
     )
+    if len(buf) > CAN_MTU:
+        flags |= FD
     return CanFrame(can_id & (0x1FFFFFFF if flags & EXTENDED else 0x7FF), buf[8 : 8 + length], flags)
 
 
 def encode_frame(arbitration_id: int, data: bytes) -> bytes:
-    """A classic 8-byte data frame with a standard identifier."""
+    """A data frame with a standard identifier: classic for 8 bytes, else CAN FD with BRS."""
+    n = len(data)
+    if n > 8:
+        return _FDFRAME.pack(arbitration_id, n, CANFD_BRS | CANFD_FDF, data)
     return _FRAME.pack(arbitration_id, 8, data)
 
 
@@ -118,7 +131,7 @@ class FrameIO:
     def send(self, frame: CanFrame) -> None:
         """One frame: on the raw socket when it is a plain data frame, else through python-can."""
         sock = self.sock
-        if sock is None or frame.flags:
+        if sock is None or frame.flags & ~FD:
             self.bus.send(message_of(frame))
             return
         try:

@@ -10,9 +10,17 @@ tests all drive this same object. Per frame:
   one ``BrakeCmd`` with the same sequence number; every ``STATUS_EVERY`` periods
   ``EcuStatus`` and ``EcuDiag`` follow;
 * ``BenchControl`` starts (its mode says whether time is the wall clock or the sequence),
-  stops or resets the node;
-* anything the bus contract refuses (DLC, E2E CRC and counter, range, unknown ID) is
-  counted per reason and never used.
+  stops or resets the node, only in the states where that makes sense
+  (``dbc.bench_rules``); every command is logged with its reason;
+* anything the bus contract refuses (DLC, E2E CRC, SecOC authenticator and freshness,
+  E2E counter, range, unknown ID) is counted per reason and never used; every frame
+  also goes to the intrusion detection (``dbc.intrusion``).
+
+With a ``dbc.SecOC`` (the key) the node verifies the secured messages and authenticates
+its BrakeCmd; without, it ignores their SecOC bytes (the benchmark's unauthenticated
+baseline; the ``abs-ecu`` process always has a key). Overloaded, the shell hands it
+everything queued at once (``receive_batch``): only the newest accepted WheelSpeed is
+answered, the older ones are counted as stale and dropped.
 
 The driver calls ``answered(now_s)`` once the answer is out (the period's handling time,
 and in real time whether it missed its deadline) and ``timeout(now_s)`` when no frame came
@@ -26,6 +34,8 @@ from typing import Final
 
 import dbc
 from dbc import ERROR, EXTENDED, REMOTE, CanFrame
+from dbc.bench_rules import BenchLog, BenchVerdict, NodeState, bench_verdict
+from dbc.intrusion import IntrusionDetector
 
 from . import record
 from .config import EcuConfig
@@ -39,10 +49,11 @@ _FALLBACK: Final = EcuMode.FALLBACK
 _PREDICT: Final = Verdict.PREDICT
 _RECOVERED: Final = Verdict.RECOVERED
 _SENSOR_OK: Final = dbc.SensorStatus.OK
-_START: Final = dbc.BenchCommand.START
-_STOP: Final = dbc.BenchCommand.STOP
-_RESET: Final = dbc.BenchCommand.RESET
 _LOCKSTEP: Final = dbc.BenchMode.LOCKSTEP
+_V_START: Final = BenchVerdict.START
+_V_STOP: Final = BenchVerdict.STOP
+_V_RESET: Final = BenchVerdict.RESET
+_V_REFUSED: Final = BenchVerdict.REFUSED
 NO_FRAMES: Final[list[CanFrame]] = []
 
 
@@ -62,17 +73,28 @@ _NOTHING: Final = Reaction(NO_FRAMES, None)
 class EcuNode:
     """The ECU on the bus, sans I/O (see the module doc)."""
 
-    def __init__(self, cfg: EcuConfig, *, exit_on_stop: bool = True) -> None:
+    def __init__(self, cfg: EcuConfig, *, exit_on_stop: bool = True, secoc: dbc.SecOC | None = None,
+                 mode: dbc.BenchMode | None = None) -> None:  # fmt: skip
         self.cfg = cfg
         self.core = cfg.core
         self.r_w = cfg.core.p.r_w
         self.codec = dbc.get_codec()
-        self.rx = self.codec.receiver(accept=(dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl))
+        self.secoc = secoc
+        accept = (dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl)
+        self.rx = self.codec.receiver(accept=accept, secoc=secoc)
+        self.tx = self.codec.transmitter(secoc)
+        self.ids = IntrusionDetector(self.codec, tuple(dbc.frame_id(t) for t in accept))
         self.timeout_s = cfg.wheel_speed_timeout_periods * cfg.period_s
         self.exit_on_stop = exit_on_stop
         # In lockstep (BenchControl START, mode LOCKSTEP) time is the frames' sequence, not
         # the wall clock: a slow bus is no fault, so the wall-clock timeout and the deadline are off.
-        self.lockstep = False
+        # Given at start (``mode``) or by the first START; fixed once the node runs.
+        self.fixed_mode = mode
+        self.lockstep = mode is _LOCKSTEP
+        self.node_state = NodeState.IDLE
+        self.bench_log = BenchLog()
+        self.stale_dropped = 0  # WheelSpeed frames queued behind a newer one, dropped unanswered
+        self._sent_us = 0  # freshness (sender's send time) of the WheelSpeed being answered
         self.state: EcuState | None = None
         self.refs: list[dbc.VehicleSpeedRef | None] = [None] * REF_SLOTS  # by seq mod 16: a late WheelSpeed finds its own
         veh = cfg.core.controller.p
@@ -117,24 +139,54 @@ class EcuNode:
         """End-of-run counts (the record's header and the process's last line)."""
         s = self.supervisor
         return {"rejections": dict(self.rejections), "timeouts": s.timeouts, "handled": self.handled,
-                "late_periods": s.late_periods, "error_frames": s.error_frames,
+                "late_periods": s.late_periods, "error_frames": s.error_frames, "stale_dropped": self.stale_dropped,
+                "authenticated": self.secoc is not None, "intrusion": self.ids.report(),
+                "bench_commands": self.bench_log.entries, "ended_by": self.bench_log.ended_by,
                 "fault_memory": self.memory.as_dict()}  # fmt: skip
 
     # -- frames in --------------------------------------------------------------------------
 
     def receive(self, frame: CanFrame, now_s: float) -> Reaction:
         """One received frame at ``now_s`` (any monotonic clock, seconds)."""
+        ws = self._take(frame, now_s)
+        return _NOTHING if ws is None else self._on_wheel_speed(ws, now_s)
+
+    def receive_batch(self, frames: list[CanFrame], now_s: float) -> Reaction:
+        """Everything that was queued, read at ``now_s``: each frame checked and counted in
+        order, and only the newest accepted WheelSpeed answered; the older ones are stale
+        (their answer would come too late to be any use) and dropped, counted."""
+        newest: dbc.WheelSpeed | None = None
+        sent_us = 0
+        for f in frames:
+            ws = self._take(f, now_s)
+            if ws is not None:
+                if newest is not None:
+                    self.stale_dropped += 1
+                    self.memory.report("STALE_DROPPED", self._t_last)
+                newest, sent_us = ws, self._sent_us
+        if newest is None:
+            return _NOTHING
+        self._sent_us = sent_us
+        return self._on_wheel_speed(newest, now_s)
+
+    def _take(self, frame: CanFrame, now_s: float) -> dbc.WheelSpeed | None:
+        """Check one frame and act on all but a WheelSpeed, which is returned to answer."""
         flags = frame.flags
         if flags & ERROR:
             self.supervisor.error_frame(self._t_last)
-            return _NOTHING
+            return None
         if flags & REMOTE:
-            return _NOTHING
-        r = self.rx.receive(frame.arbitration_id, frame.data, bool(flags & EXTENDED))
+            return None
+        fid = frame.arbitration_id
+        r = self.rx.receive(fid, frame.data, bool(flags & EXTENDED))
+        # The intrusion detection's time: the wall clock in real time, the sequence in lockstep.
+        self.ids.frame(fid, frame.data, self._t_last if self.lockstep else now_s, r)
         if r is None:
-            return _NOTHING
+            return None
         if isinstance(r, dbc.WheelSpeed):
-            return self._on_wheel_speed(r, now_s)
+            if self.secoc is not None:
+                self._sent_us = self.rx.freshness(dbc.WheelSpeed)
+            return r
         if isinstance(r, dbc.VehicleSpeedRef):
             self.refs[r.seq % REF_SLOTS] = r
         elif isinstance(r, dbc.Rejected):
@@ -144,17 +196,27 @@ class EcuNode:
             self.supervisor.rejected(r.reason, self._t_last)
         elif isinstance(r, dbc.BenchControl):
             self._on_bench_control(r)
-        return _NOTHING
+        return None
 
     def _on_bench_control(self, r: dbc.BenchControl) -> None:
-        if r.bench_command is _START:
+        verdict = bench_verdict(self.node_state, r, self.fixed_mode)
+        entry = self.bench_log.add(r, verdict, self._t_last)
+        if verdict is _V_START:
             self.lockstep = r.bench_mode is _LOCKSTEP
-        elif r.bench_command is _STOP and self.exit_on_stop:
-            self.stop_requested = True
-        elif r.bench_command is _RESET:
+            self.fixed_mode = r.bench_mode
+            self.node_state = NodeState.RUNNING
+        elif verdict is _V_STOP:
+            self.memory.report(f"BENCH_{r.bench_command.name}_{r.bench_reason.name}", self._t_last)
+            if self.exit_on_stop:
+                self.bench_log.end(entry)
+                self.stop_requested = True
+        elif verdict is _V_RESET:
+            self.memory.report(f"BENCH_{r.bench_command.name}_{r.bench_reason.name}", self._t_last)
             self.state, self._seq_last = None, None
             self.rx.reset()
             self.supervisor.reset()
+        else:
+            self.memory.report("BENCH_REFUSED", self._t_last)
 
     def _period_time(self, seq: int) -> tuple[float, int]:
         """t_k from the sequence number unwrapped across 65535 -> 0 (a restarted ECU joins a
@@ -172,6 +234,10 @@ class EcuNode:
     def _on_wheel_speed(self, ws: dbc.WheelSpeed, now_s: float) -> Reaction:
         cfg = self.cfg
         self._rx_s = now_s
+        if self.node_state is NodeState.IDLE:  # running without a START: real time, fixed from now on
+            self.node_state = NodeState.RUNNING
+            if self.fixed_mode is None:
+                self.fixed_mode = _LOCKSTEP if self.lockstep else dbc.BenchMode.REALTIME
         ref = self.refs[ws.seq % REF_SLOTS]
         if ref is not None and ref.seq != ws.seq:
             ref = None  # that slot holds another period's reference
@@ -193,7 +259,7 @@ class EcuNode:
         blind = v_ref is None and cfg.feedback == "state"
         inp = EcuInput(y, sensor_ok, ws.brake_demand, v_ref, sup.fallback or blind, verdict is not _PREDICT, t)
         self.state, out = self.core.step(self.state, inp)
-        fid, data = self.codec.encode(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq, out.brake_torque_nm,
+        fid, data = self.tx.encode(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq, out.brake_torque_nm,
                                                    sup.fault_flags))  # fmt: skip
         frames = [CanFrame(fid, data)]
         self.tx_counter = (self.tx_counter + 1) & 0xF
@@ -208,10 +274,16 @@ class EcuNode:
     def answered(self, now_s: float) -> float:
         """The answer to the last WheelSpeed went out at ``now_s``: its handling time [us]
         (written into its row). In real time a period whose answer took longer than the
-        period itself is late: counted, DEADLINE_MISS raised, reported in EcuDiag."""
+        period itself is late: counted, DEADLINE_MISS raised, reported in EcuDiag. With
+        SecOC the WheelSpeed's freshness is its send time, so a frame that waited in a
+        queue (an overloaded ECU) is late too, however fast it was handled then."""
         handle_s = now_s - self._rx_s
-        if handle_s > self._deadline_s and not self.lockstep:
-            self.supervisor.late(self._t_last)
+        if not self.lockstep:
+            age_s = handle_s
+            if self._sent_us and self.secoc is not None:
+                age_s = max(age_s, (self.secoc.clock_us() - self._sent_us) * 1e-6)
+            if age_s > self._deadline_s:
+                self.supervisor.late(self._t_last)
         handle_us = handle_s * 1e6
         if self._row is not None:
             self._row[-1] = handle_us
@@ -239,5 +311,8 @@ class EcuNode:
         fid, data = codec.encode(dbc.EcuDiag(n("UNKNOWN_ID", 0) & 0xFF, n("WRONG_DLC", 0) & 0xFF, n("BAD_CRC", 0) & 0xFF,
                                              n("REPEATED_COUNTER", 0) & 0xFF, n("SKIPPED_COUNTER", 0) & 0xFF,
                                              n("OUT_OF_RANGE", 0) & 0xFF, sup.timeouts & 0xFF,
-                                             sup.late_periods & 0xFF))  # fmt: skip
+                                             sup.late_periods & 0xFF, n("BAD_MAC", 0) & 0xFF,
+                                             n("STALE_FRESHNESS", 0) & 0xFF, self.bench_log.refused & 0xFF,
+                                             self.stale_dropped & 0xFF, self.ids.events & 0xFF,
+                                             self.ids.last[0], self.ids.last[1]))  # fmt: skip
         frames.append(CanFrame(fid, data))

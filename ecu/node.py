@@ -30,10 +30,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--channel", help="channel; default: python-can's config (CAN_CHANNEL, config file)")
     p.add_argument("--record", type=Path, help="append what the ECU computes each period here (raw .f64 + .json header)")
     p.add_argument("--max-idle", type=float, help="exit after this many seconds without any frame")
+    p.add_argument("--key-file", type=Path, required=True, help="the SecOC key shared by the nodes ('abs-bench keygen FILE')")
+    p.add_argument("--mode", choices=("realtime", "lockstep"),
+                   help="timing mode, fixed from the start (default: the first BenchControl START's, else realtime)")
     args = p.parse_args(argv)
     try:
         cfg = ecu_config(load(args.scenario))
-    except ScenarioError as exc:
+        secoc = dbc.SecOC.from_file(args.key_file)
+    except (ScenarioError, dbc.KeyFileError) as exc:
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2
     try:
@@ -41,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     except dbc.BusOpenError as exc:
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2
-    node = EcuNode(cfg)
+    mode = None if args.mode is None else dbc.BenchMode[args.mode.upper()]
+    node = EcuNode(cfg, secoc=secoc, mode=mode)
     shell = EcuShell(node, bus)
     if args.record:
         shell.record_to(args.record)
@@ -62,8 +67,15 @@ def main(argv: list[str] | None = None) -> int:
         shell.close_record()
         bus.shutdown()
     rej = ", ".join(f"{k} {v}" for k, v in sorted(node.rejections.items())) or "none"
+    ids = ", ".join(f"{i} {'+'.join(kinds)}" for i, kinds in node.ids.report().items()) or "none"
     print(f"abs-ecu: {node.handled} periods handled, rejected: {rej}, timeouts {node.timeouts}, "
-          f"{node.late_periods} late periods", flush=True)  # fmt: skip
+          f"{node.late_periods} late periods, {node.stale_dropped} stale dropped, intrusion: {ids}", flush=True)  # fmt: skip
+    for entry in node.bench_log.entries:
+        print(f"abs-ecu: BenchControl {entry['command']} (reason {entry['reason']}, seq {entry['seq']}): "
+              f"{entry['verdict'].lower()}", flush=True)  # fmt: skip
+    if status == 0 and node.bench_log.unexpected_end():
+        print(f"abs-ecu: {node.bench_log.line()}", file=sys.stderr)
+        status = 4
     return status
 
 

@@ -1,7 +1,9 @@
 """The ECU node's I/O shell: ``ecu.bus_node.EcuNode`` driven over a ``can.BusABC``.
 
 It blocks in the bus's receive (``dbc.FrameIO``: the raw socket on socketcan, python-can
-elsewhere), hands each frame to the node with the time it was read, sends what the node
+elsewhere), then reads whatever else is queued (up to ``DRAIN_MAX``) and hands it all to
+the node at once with the time it was read (the node answers only the newest WheelSpeed:
+an overloaded ECU catches up instead of working through a backlog), sends what the node
 answers and then tells the node when the answer went out. No frame for the node's
 ``timeout_s`` is a timeout. Rows go to the node's record file (``record_to``) or, without
 one, to ``rows`` in memory.
@@ -19,6 +21,8 @@ from dbc import FrameIO
 
 from . import record
 from .bus_node import EcuNode
+
+DRAIN_MAX = 256  # frames read in one go; a backlog longer than that is taken in several
 
 
 class EcuShell:
@@ -38,10 +42,10 @@ class EcuShell:
     def stop_requested(self, value: bool) -> None:
         self.node.stop_requested = value
 
-    def handle(self, frame: dbc.CanFrame) -> None:
-        """One received frame: the node's answer sent, its row recorded."""
+    def handle(self, frames: list[dbc.CanFrame]) -> None:
+        """Frames read together: the node's answer sent, its row recorded."""
         node = self.node
-        reaction = node.receive(frame, time.perf_counter())
+        reaction = node.receive_batch(frames, time.perf_counter())
         if reaction.frames:
             self.io.send_all(reaction.frames)
         row = reaction.row
@@ -61,7 +65,10 @@ class EcuShell:
                     break
                 continue
             idle_since = time.monotonic()
-            self.handle(f)
+            batch = [f]
+            while len(batch) < DRAIN_MAX and (g := io.recv(0.0)) is not None:
+                batch.append(g)
+            self.handle(batch)
 
     def record_to(self, path: Path) -> None:
         """Append the node's row of every period to ``path`` (``dbc.RowRecorder``)."""

@@ -18,7 +18,16 @@ lockstep, the period boundary in real time) and says whether the node fell behin
 
 Without any command for ``cmd_loss_limit`` periods in a row the plant applies the
 driver's demand alone (the valves of a silent ABS open: conventional braking); a BrakeCmd
-in mode FALLBACK asks for the same.
+in mode FALLBACK asks for the same. Overload: a command answering a period more than
+``MAX_CMD_AGE_PERIODS`` before the current one (its echoed sequence number tells) is
+refused and counted as stale, and a request is never held longer than that past the
+period it answers: so no command older than that is ever applied, and without a fresh
+one the plant brakes with the driver's demand. Stale commands and periods the plant fell
+behind its clock raise DEADLINE_MISS in its summary.
+
+With a ``dbc.SecOC`` (the key) the received BrakeCmd and BenchControl are verified and
+the sensor frames authenticated; BenchControl obeys ``dbc.bench_rules``, and every frame
+goes to the intrusion detection (``dbc.intrusion``).
 """
 
 from __future__ import annotations
@@ -28,6 +37,8 @@ from typing import Final
 
 import dbc
 from dbc import ERROR, EXTENDED, REMOTE, CanFrame
+from dbc.bench_rules import BenchLog, BenchVerdict, NodeState, bench_verdict
+from dbc.intrusion import IntrusionDetector
 from scenarios.faults import Fault
 
 from . import record
@@ -36,6 +47,7 @@ from .plant import Plant, PlantConfig, noise_samples
 from .sensor import SensorStatus
 
 TRUTH_EVERY: Final = 10  # PlantTruth every 10 periods (10 ms at 1 ms)
+MAX_CMD_AGE_PERIODS: Final = 3  # the oldest command applied answers the period 3 periods back
 SILENT_ECU_WAIT_S: Final = 0.01  # lockstep: how long to wait for an ECU that has missed cmd_loss_limit answers
 
 # Enum members looked up once: an Enum class attribute costs ~100 ns, per frame.
@@ -45,9 +57,6 @@ _REF_OK: Final = dbc.RefSensorStatus.OK
 _ECU_FALLBACK: Final = dbc.EcuMode.FALLBACK
 _SENSOR_OK: Final = SensorStatus.OK
 _UNKNOWN_ID: Final = dbc.Rejection.UNKNOWN_ID
-_START: Final = dbc.BenchCommand.START
-_STOP: Final = dbc.BenchCommand.STOP
-_RESET: Final = dbc.BenchCommand.RESET
 
 
 @dataclass
@@ -61,6 +70,7 @@ class PlantCounters:
     rejected: int = 0
     unknown_ids: int = 0
     late_periods: int = 0  # the plant itself fell a whole period behind its clock (real time)
+    stale: int = 0  # commands refused as older than MAX_CMD_AGE_PERIODS
     fallback_periods: int = 0  # the driver's demand alone was applied
     rejections: dict[str, int] = field(default_factory=dict)
 
@@ -79,7 +89,8 @@ class PlantNode:
     """The plant emulator on the bus, sans I/O (see the module doc)."""
 
     def __init__(self, cfg: PlantConfig, *, end_time_s: float, stop_speed_mps: float, lockstep: bool = True,
-                 seed: int = 0, cmd_loss_limit: int = 3, faults: tuple[Fault, ...] = ()) -> None:  # fmt: skip
+                 seed: int = 0, cmd_loss_limit: int = 3, faults: tuple[Fault, ...] = (),
+                 secoc: dbc.SecOC | None = None) -> None:  # fmt: skip
         self.cfg = cfg
         self.lockstep = lockstep
         self.plant = Plant(cfg)
@@ -90,7 +101,14 @@ class PlantNode:
         self.injector = FaultInjector(faults, cfg.period_s, seed) if faults else None
         self.answerable = True  # period k's WheelSpeed went out intact: an answer can come
         self.codec = dbc.get_codec()
-        self.rx = self.codec.receiver(accept=(dbc.BrakeCmd, dbc.BenchControl))
+        self.secoc = secoc
+        self.rx = self.codec.receiver(accept=(dbc.BrakeCmd, dbc.BenchControl), secoc=secoc)
+        self.tx = self.codec.transmitter(secoc)
+        self.ids = IntrusionDetector(self.codec, (dbc.frame_id(dbc.BrakeCmd), dbc.frame_id(dbc.BenchControl)))
+        self.mode = dbc.BenchMode.LOCKSTEP if lockstep else dbc.BenchMode.REALTIME
+        self.node_state = NodeState.IDLE
+        self.bench_log = BenchLog()
+        self._t_s = 0.0  # the current period's time t_k (the intrusion detection's clock)
         self.counters = PlantCounters()
         self.started = False  # BenchControl START seen
         self.stop_requested = False  # BenchControl STOP or RESET, or a signal
@@ -105,6 +123,7 @@ class PlantNode:
         self._st = self.plant.initial()
         self._request = self._st.brake_nm
         self._no_cmd_for = 0
+        self._request_k = 0  # the period the held request answers
         self._cmds_before = self._cmds_received
 
     # -- frames in --------------------------------------------------------------------------
@@ -113,7 +132,9 @@ class PlantNode:
         """One received frame: a BrakeCmd becomes the newest command; STOP or RESET ends the run."""
         if frame.flags & (ERROR | REMOTE):
             return
-        r = self.rx.receive(frame.arbitration_id, frame.data, bool(frame.flags & EXTENDED))
+        fid = frame.arbitration_id
+        r = self.rx.receive(fid, frame.data, bool(frame.flags & EXTENDED))
+        self.ids.frame(fid, frame.data, self._t_s, r)
         if r is None:
             return
         if isinstance(r, dbc.BrakeCmd):
@@ -128,9 +149,13 @@ class PlantNode:
                 key = r.reason.name
                 c.rejections[key] = c.rejections.get(key, 0) + 1
         elif isinstance(r, dbc.BenchControl):
-            if r.bench_command is _START:
+            verdict = bench_verdict(self.node_state, r, self.mode)
+            entry = self.bench_log.add(r, verdict, self._t_s)
+            if verdict is BenchVerdict.START:
                 self.started = True
-            elif r.bench_command is _STOP or r.bench_command is _RESET:
+                self.node_state = NodeState.RUNNING
+            elif verdict is BenchVerdict.STOP or verdict is BenchVerdict.RESET:
+                self.bench_log.end(entry)
                 self.stop_requested = True
 
     def answer(self, seq: int) -> dbc.BrakeCmd | None:
@@ -147,9 +172,12 @@ class PlantNode:
 
     # -- the period -------------------------------------------------------------------------
 
-    def period(self, k: int, n: int | None = None) -> tuple[int, list[CanFrame]]:
+    def period(self, k: int, n: int | None = None, send_us: int = 0) -> tuple[int, list[CanFrame]]:
         """Read the sensors at t_k; the period's sequence number and frames. ``n`` numbers the
-        period on the bus (it runs on across the stops of a soak)."""
+        period on the bus (it runs on across the stops of a soak); ``send_us``: when the
+        frames will go out (their SecOC freshness), default now."""
+        self.node_state = NodeState.RUNNING
+        self._t_s = k * self.cfg.period_s
         self._st, meas = self.plant.measure(self._st, *self.noise[k])
         self._meas = meas
         n = k if n is None else n
@@ -157,12 +185,12 @@ class PlantNode:
         status = _WS_OK if meas.status is _SENSOR_OK else _WS_DROPOUT
         ref = dbc.VehicleSpeedRef(ctr, _REF_OK, seq, meas.v_ref_mps)
         ws = dbc.WheelSpeed(ctr, status, seq, meas.omega_w_radps, meas.brake_demand_nm)
+        tx = self.tx
         if self.injector is None:
-            codec = self.codec
-            ref_id, ref_data = codec.encode(ref)
-            ws_id, ws_data = codec.encode(ws)
+            ref_id, ref_data = tx.encode(ref, send_us)
+            ws_id, ws_data = tx.encode(ws, send_us)
             return seq, [CanFrame(ref_id, ref_data), CanFrame(ws_id, ws_data)]
-        frames = self.injector.period(k, ref, ws)
+        frames = self.injector.period(k, ref, ws, lambda f: tx.encode(f, send_us))
         self.answerable = frames.answerable
         return seq, frames.frames
 
@@ -179,14 +207,21 @@ class PlantNode:
         if answer is None:
             c.late += fresh
             c.lost += not fresh
-        return (self.pending if fresh else None), answer is None and fresh
+        cmd = self.pending if fresh else None
+        if cmd is not None and dbc.seq_step(seq, cmd.seq) > MAX_CMD_AGE_PERIODS:
+            c.stale += 1  # too old to be any use: refused, as if none had come
+            return None, True
+        return cmd, answer is None and fresh
 
     def end_period(self, k: int, seq: int, cmd: dbc.BrakeCmd | None, late: bool) -> PeriodEnd:
         """Latch the request, integrate period k; its row, PlantTruth, and whether the stop goes on."""
         plant, c, meas, st = self.plant, self.counters, self._meas, self._st
         received = cmd is not None
         self._no_cmd_for = 0 if received else self._no_cmd_for + 1
-        if self._no_cmd_for >= self.cmd_loss_limit or (cmd is not None and cmd.ecu_mode is _ECU_FALLBACK):
+        if cmd is not None:
+            self._request_k = k - dbc.seq_step(seq, cmd.seq)
+        too_old = not received and k - self._request_k > MAX_CMD_AGE_PERIODS
+        if self._no_cmd_for >= self.cmd_loss_limit or too_old or (cmd is not None and cmd.ecu_mode is _ECU_FALLBACK):
             self._request = meas.brake_demand_nm  # conventional braking: the driver's demand alone
             c.fallback_periods += 1
         elif cmd is not None:
@@ -209,6 +244,10 @@ class PlantNode:
     def summary(self) -> dict[str, object]:
         """End-of-run counts (the record's header)."""
         c = self.counters
+        flags = ["DEADLINE_MISS"] if c.late_periods or c.stale else []
         return {"stopped": self.stopped, "periods": c.periods, "lost": c.lost, "late": c.late, "rejected": c.rejected,
-                "unknown_ids": c.unknown_ids, "late_periods": c.late_periods,
-                "fallback_periods": c.fallback_periods, "rejections": c.rejections}  # fmt: skip
+                "unknown_ids": c.unknown_ids, "late_periods": c.late_periods, "stale": c.stale,
+                "max_cmd_age_periods": MAX_CMD_AGE_PERIODS, "fault_flags": flags,
+                "fallback_periods": c.fallback_periods, "rejections": c.rejections,
+                "authenticated": self.secoc is not None, "intrusion": self.ids.report(),
+                "bench_commands": self.bench_log.entries, "ended_by": self.bench_log.ended_by}  # fmt: skip

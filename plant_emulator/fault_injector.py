@@ -9,6 +9,8 @@ reproducible.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from typing import NamedTuple
 
 import numpy as np
@@ -45,11 +47,15 @@ class FaultInjector:
     def silent(self, t_s: float) -> bool:
         return any(f.kind == "silence" for f in self.active(t_s))
 
-    def _frame(self, frame: dbc.Frame) -> CanFrame:
-        return CanFrame(*self.codec.encode(frame))
+    def period(self, k: int, ref: dbc.VehicleSpeedRef, ws: dbc.WheelSpeed,
+               encode: Callable[[dbc.Frame], tuple[int, bytes]] | None = None) -> PeriodFrames:  # fmt: skip
+        """The frames to send in period k (ref, then wheel speed, then anything released);
+        ``encode``: the node's (authenticating) encoder, by default the plain codec."""
+        enc = self.codec.encode if encode is None else encode
 
-    def period(self, k: int, ref: dbc.VehicleSpeedRef, ws: dbc.WheelSpeed) -> PeriodFrames:
-        """The frames to send in period k (ref, then wheel speed, then anything released)."""
+        def _frame(frame: dbc.Frame) -> CanFrame:
+            return CanFrame(*enc(frame))
+
         t = k * self.period_s
         active = self.active(t)
         kinds = {f.kind for f in active}
@@ -70,7 +76,7 @@ class FaultInjector:
                 c = self._frozen.setdefault(f, ws.counter)
                 ws, ref = ws._replace(counter=c), ref._replace(counter=c)
                 answerable = answerable and first
-        ref_f, ws_f = self._frame(ref), self._frame(ws)
+        ref_f, ws_f = _frame(ref), _frame(ws)
         if "corrupt" in kinds:
             answerable = False
             data = bytearray(ws_f.data)

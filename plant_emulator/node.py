@@ -37,6 +37,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for START")
     p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]",
                    help="inject a fault into the frames this node sends (repeatable; also [[faults]] in the scenario)")
+    p.add_argument("--key-file", type=Path, required=True, help="the SecOC key shared by the nodes ('abs-bench keygen FILE')")
     p.add_argument("--soak", type=float, metavar="SECONDS", help="repeat the stop until this much wall time has passed")
     p.add_argument("--cmd-timeout", type=float, default=1.0,
                    help="lockstep: seconds to wait for each BrakeCmd before counting it lost (long: a loss changes the result)")
@@ -50,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg = plant_config(doc)
         run = read_run(doc)
         faults = read_faults(doc, run.period_s) + tuple(parse_fault(f, run.period_s) for f in args.fault)
-    except ScenarioError as exc:
+        secoc = dbc.SecOC.from_file(args.key_file)
+    except (ScenarioError, dbc.KeyFileError) as exc:
         print(f"abs-plant: error: {exc}", file=sys.stderr)
         return 2
     try:
@@ -59,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"abs-plant: error: {exc}", file=sys.stderr)
         return 2
     node = PlantNode(cfg, end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps,
-                     lockstep=args.mode == "lockstep", seed=args.seed, faults=faults)  # fmt: skip
+                     lockstep=args.mode == "lockstep", seed=args.seed, faults=faults, secoc=secoc)  # fmt: skip
     shell = PlantShell(node, bus, cmd_timeout_s=args.cmd_timeout)
 
     def stop(signum: int, frame: Any) -> None:
@@ -76,8 +78,16 @@ def main(argv: list[str] | None = None) -> int:
             print("abs-plant: no START from the bench; stopping", file=sys.stderr)
             return 3
         c = shell.run(args.mode == "realtime", args.soak)
-        print(f"abs-plant: {c.periods} periods, {c.lost} commands lost, {c.late} late, {c.rejected} rejected, "
-              f"{c.unknown_ids} unknown IDs, {c.late_periods} late periods", flush=True)  # fmt: skip
+        ids = ", ".join(f"{i} {'+'.join(kinds)}" for i, kinds in node.ids.report().items()) or "none"
+        print(f"abs-plant: {c.periods} periods, {c.lost} commands lost, {c.late} late, {c.stale} stale refused, "
+              f"{c.rejected} rejected, {c.unknown_ids} unknown IDs, {c.late_periods} late periods, intrusion: {ids}",
+              flush=True)  # fmt: skip
+        for entry in node.bench_log.entries:
+            print(f"abs-plant: BenchControl {entry['command']} (reason {entry['reason']}, seq {entry['seq']}): "
+                  f"{entry['verdict'].lower()}", flush=True)  # fmt: skip
+        if node.bench_log.unexpected_end():
+            print(f"abs-plant: {node.bench_log.line()}", file=sys.stderr)
+            status = 4
     except can.CanError as exc:
         print(f"abs-plant: error: bus failed: {exc}", file=sys.stderr)
         status = 1

@@ -7,7 +7,9 @@
 * ``realtime``: period k's frames go out at t0 + k T on the monotonic clock (sleep, then
   spin for the last ``SPIN_S``), made ahead during the previous wait, so the frames' timing
   does not depend on how long the computing takes; at the boundary the newest command is
-  taken (``PlantNode.command``), reading what is queued first, even when behind.
+  taken (``PlantNode.command``), reading what is queued first, even when behind. The
+  frames made ahead carry their send time as SecOC freshness (``send_us``), so their age
+  at the ECU is measured from when they went out.
 """
 
 from __future__ import annotations
@@ -66,8 +68,9 @@ class PlantShell:
         node, io = self.node, self.io
         period_s = node.cfg.period_s
         node.begin()
-        ahead: tuple[int, list[CanFrame]] = node.period(0, base) if realtime else (0, [])
-        t0 = time.monotonic()  # the clock starts with the first frames ready
+        t0 = time.monotonic()  # the clock starts with the first frames made
+        w0_us, t_us = dbc.wall_clock_us(), int(period_s * 1e6)
+        ahead: tuple[int, list[CanFrame]] = node.period(0, base, w0_us) if realtime else (0, [])
         for k in range(node.n_max):
             if node.stop_requested:
                 return
@@ -89,7 +92,7 @@ class PlantShell:
             if not end.running:
                 return
             if realtime and k + 1 < node.n_max:
-                ahead = node.period(k + 1, base + k + 1)
+                ahead = node.period(k + 1, base + k + 1, w0_us + (k + 1) * t_us)
 
     def run(self, realtime: bool, soak_s: float | None = None) -> PlantCounters:
         """The stop; with ``soak_s``, stop after stop until that much wall time has passed, each

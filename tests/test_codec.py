@@ -71,7 +71,8 @@ def frames(spec: MessageSpec, values: Any = _field_values) -> st.SearchStrategy[
 def _cantools_signals(spec: MessageSpec, frame: Any, crc: int) -> dict[str, Any]:
     out = {f.signal.name: getattr(frame, f.name) for f in spec.fields}
     for s in spec.message.signals:
-        out.setdefault(s.name, crc)  # the only signal without a field is the CRC
+        # signals without a field: the E2E CRC, and the SecOC freshness and MAC (0 until authenticated)
+        out.setdefault(s.name, crc if s.name.endswith("_CRC") else 0)
     return {k: (int(v) if isinstance(v, enum.Enum) else v) for k, v in out.items()}
 
 
@@ -115,11 +116,12 @@ def test_encode_of_off_grid_values_matches_cantools(name: str, data: st.DataObje
 
 
 @pytest.mark.parametrize("name", sorted(SPECS))
-@given(payload=st.binary(min_size=8, max_size=8))
+@given(payload=st.binary(min_size=16, max_size=16))
 def test_decode_of_any_payload_matches_cantools(name: str, payload: bytes) -> None:
     spec = SPECS[name]
-    if spec.e2e is not None:
-        payload = spec.e2e.protect(payload)
+    payload = payload[: spec.length]
+    if spec.e2e is not None:  # E2E protects the 8-byte payload; SecOC's bytes follow it
+        payload = spec.e2e.protect(payload[:8]) + payload[8:]
     result = spec.decode(payload)
     theirs = spec.message.decode(payload, decode_choices=False)
     defined = all(
@@ -138,7 +140,7 @@ def test_encoded_crc_is_valid_for_cantools(name: str, data: st.DataObject) -> No
     frame = data.draw(frames(spec))
     payload = spec.encode(frame)
     assert spec.e2e is not None
-    assert check_profile2_crc(payload, spec.e2e.data_ids[frame.counter]) is True
+    assert check_profile2_crc(payload[:8], spec.e2e.data_ids[frame.counter]) is True  # the SecOC bytes follow
     assert payload[1] & 0x0F == frame.counter
 
 
@@ -265,7 +267,7 @@ def test_out_of_range_frame_still_advances_the_counter() -> None:
     rx.receive(WS_ID, _wheel_data(1))
     odd = bytearray(_wheel_data(2))
     odd[1] = (odd[1] & 0x0F) | 0x90  # SensorStatus 9: not in the value table
-    odd = bytearray(spec.e2e.protect(odd))
+    odd = bytearray(spec.e2e.protect(odd[:8]) + bytes(odd[8:]))
     assert rx.receive(WS_ID, odd).reason is Rejection.OUT_OF_RANGE
     assert isinstance(rx.receive(WS_ID, _wheel_data(3)), WheelSpeed)
 
@@ -275,7 +277,7 @@ def test_non_e2e_message_range_check() -> None:
     bench_id = SPECS["BenchControl"].frame_id
     ok = BenchControl(BenchCommand.START, BenchMode.LOCKSTEP, 7, 42)
     assert rx.receive(bench_id, CODEC.encode(ok)[1]) == ok
-    assert rx.receive(bench_id, bytes([0x0F] + [0] * 7)).reason is Rejection.OUT_OF_RANGE
+    assert rx.receive(bench_id, bytes([0x0F] + [0] * 15)).reason is Rejection.OUT_OF_RANGE
 
 
 def test_receiver_accepts_only_contract_types() -> None:
@@ -285,7 +287,7 @@ def test_receiver_accepts_only_contract_types() -> None:
 
 def _frame_strategy() -> st.SearchStrategy[tuple[int, bool, bytes]]:
     ids = st.one_of(st.integers(0, 0x7FF), st.sampled_from([s.frame_id for s in CODEC.specs]))
-    raw = st.tuples(ids, st.booleans(), st.binary(min_size=0, max_size=8))
+    raw = st.tuples(ids, st.booleans(), st.one_of(st.binary(min_size=0, max_size=8), st.binary(min_size=16, max_size=16)))
     valid = st.sampled_from(E2E_NAMES).flatmap(
         lambda n: st.tuples(
             st.just(SPECS[n].frame_id), st.just(False), frames(SPECS[n]).map(SPECS[n].encode)
@@ -308,13 +310,13 @@ def test_random_frames_never_raise_and_are_accepted_only_when_right(
         if spec is None:
             assert result == Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
             continue
-        if len(data) != 8:
+        if len(data) != spec.length:
             assert result.reason is Rejection.WRONG_DLC  # type: ignore[union-attr]
             continue
         if spec.e2e is None:
             continue
         counter = data[1] & 0x0F
-        crc_ok = check_profile2_crc(data, spec.e2e.data_ids[counter])
+        crc_ok = check_profile2_crc(data[:8], spec.e2e.data_ids[counter])
         # the first good frame sets the reference and is accepted (INITIAL)
         follows = arbitration_id not in reference or counter == (reference[arbitration_id] + 1) % 16
         if crc_ok:
@@ -343,8 +345,9 @@ def test_to_message_and_receive_message() -> None:
     msg = to_message(arbitration_id, data)
     assert isinstance(msg, can.Message)
     assert (msg.arbitration_id, msg.is_extended_id, msg.dlc, bytes(msg.data)) == (
-        0x0B1, False, 8, data
+        0x0B1, False, 16, data
     )
+    assert msg.is_fd and msg.bitrate_switch  # the secured messages are CAN FD frames
     rx = CODEC.receiver(accept=(VehicleSpeedRef,))
     assert rx.receive_message(msg) == VehicleSpeedRef(3, ok, 17, speed)
     nxt = to_message(*CODEC.encode(VehicleSpeedRef(4, ok, 18, speed)))

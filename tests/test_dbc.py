@@ -15,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import dbc
+from dbc.secoc import secoc_layout
 from dbc import DBC_PATH, FaultFlag, cycle_time_ms, e2e_data_ids, load_database, send_type
 
 # name: (frame ID, sender, cycle ms, send type, E2E)
@@ -27,6 +28,9 @@ EXPECTED = {
     "EcuDiag": (0x401, "ECU", 10, "Cyclic", False),
     "PlantTruth": (0x500, "PLANT", 10, "Cyclic", False),
 }
+
+
+SECURED = {"BrakeCmd", "WheelSpeed", "VehicleSpeedRef", "BenchControl"}  # AUTOSAR SecOC
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +57,10 @@ def test_messages_ids_senders_and_timing(db: cantools.database.can.Database) -> 
         assert (m.frame_id, m.senders, cycle_time_ms(m), send_type(m)) == (
             frame_id, [sender], cycle, kind
         ), m.name
-        assert m.length == 8 and not m.is_extended_frame and not m.is_fd
+        fd = m.name in SECURED or m.name == "EcuDiag"  # SecOC needs 16 bytes (dbc/README.md); so do the counts
+        assert (m.length, m.is_fd, m.is_extended_frame) == ((16, True, False) if fd else (8, False, False)), m.name
         assert (e2e_data_ids(m) is not None) == e2e, m.name
+        assert (secoc_layout(m) is not None) == (m.name in SECURED), m.name
 
 
 def test_every_message_sets_its_cycle_time_and_send_type(db: cantools.database.can.Database) -> None:
@@ -78,7 +84,9 @@ def test_signals_have_units_ranges_and_comments(db: cantools.database.can.Databa
         for s in m.signals:
             assert s.comment, f"{m.name}.{s.name}"
             assert s.minimum is not None and s.maximum is not None, s.name
-            assert s.byte_order == "little_endian", s.name
+            # Intel, except SecOC's freshness and MAC: MSB first, as AUTOSAR (and cantools) pack them
+            secoc = s.name.endswith(("_Freshness", "_MAC"))
+            assert s.byte_order == ("big_endian" if secoc else "little_endian"), s.name
             if s.scale != 1:
                 assert s.unit or s.name.startswith(("Slip", "Sliding", "RoadMu")), s.name
 
@@ -93,7 +101,9 @@ def test_enum_signals_have_value_tables(db: cantools.database.can.Database) -> N
         ("VehicleSpeedRef", "RefSensorStatus"),
         ("BenchControl", "BenchCommand"),
         ("BenchControl", "BenchMode"),
+        ("BenchControl", "BenchReason"),
         ("EcuStatus", "EcuStatus_EcuMode"),
+        ("EcuDiag", "IdsLastKind"),
     }
 
 
@@ -119,12 +129,24 @@ def test_fault_flag_bits_are_the_documented_ones(db: cantools.database.can.Datab
         assert documented == {f.value.bit_length() - 1: f.name for f in FaultFlag if f}
 
 
-def test_signal_layout_fits_64_bits(db: cantools.database.can.Database) -> None:
+def _bits(s: cantools.database.can.Signal) -> int:
+    """The frame bits a signal occupies (little-endian bit numbering)."""
+    if s.byte_order == "little_endian":
+        return ((1 << s.length) - 1) << s.start
+    msb_byte, bits = s.start // 8, 0  # Motorola: start is the MSB, bits run down and into the next bytes
+    for i in range(s.length):
+        pos = s.start % 8 - i
+        byte = msb_byte + (-(pos // 8) if pos < 0 else 0)
+        bits |= 1 << (byte * 8 + pos % 8)
+    return bits
+
+
+def test_signal_layout_fits_the_frame(db: cantools.database.can.Database) -> None:
     for m in db.messages:
         used = 0
         for s in m.signals:
-            bits = ((1 << s.length) - 1) << s.start
-            assert used & bits == 0 and s.start + s.length <= 64, f"{m.name}.{s.name}"
+            bits = _bits(s)
+            assert used & bits == 0 and bits < 1 << (8 * m.length), f"{m.name}.{s.name}"
             used |= bits
 
 
@@ -134,15 +156,16 @@ def test_canmatrix_reads_the_same_contract(db: cantools.database.can.Database) -
     assert set(frames) == {m.name for m in db.messages}
     for m in db.messages:
         f = frames[m.name]
-        assert (f.arbitration_id.id, f.size, f.arbitration_id.extended) == (m.frame_id, 8, False)
+        assert (f.arbitration_id.id, f.size, f.arbitration_id.extended) == (m.frame_id, m.length, False)
         assert int(f.attributes["GenMsgCycleTime"]) == cycle_time_ms(m)
         assert f.attributes["GenMsgSendType"] == send_type(m)
         sigs = {s.name: s for s in f.signals}
         assert set(sigs) == {s.name for s in m.signals}
         for s in m.signals:
             c = sigs[s.name]
-            assert (c.start_bit, c.size, c.is_little_endian, c.is_signed) == (
-                s.start, s.length, True, s.is_signed
+            little = s.byte_order == "little_endian"  # canmatrix numbers a Motorola start bit its own way
+            assert (c.start_bit if little else s.start, c.size, c.is_little_endian, c.is_signed) == (
+                s.start, s.length, little, s.is_signed
             ), s.name
             assert (float(c.factor), float(c.offset)) == (float(s.scale), float(s.offset))
             assert (float(c.min), float(c.max)) == (float(s.minimum), float(s.maximum))

@@ -195,7 +195,8 @@ def test_the_ecu_shell_declares_a_timeout_from_the_wall_clock_then_recovers():
             modes.append((cmd.ecu_mode, cmd.brake_torque_req))
         assert all(m is dbc.EcuMode.FALLBACK and t == pytest.approx(800.0) for m, t in modes[: cfg.recovery_periods - 1])
         assert modes[-1][0] is dbc.EcuMode.ABS_ACTIVE
-        assert len(shell.rows) == 20 + len(modes)
+        # queued frames are taken together and only the newest WheelSpeed is answered
+        assert len(shell.rows) == node.handled and node.handled + node.stale_dropped == 20 + len(modes)
     finally:
         node.stop_requested = True
         th.join(2)

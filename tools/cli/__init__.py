@@ -13,9 +13,11 @@ import importlib
 import sys
 
 from scenarios.reader import ScenarioError
+from dbc.bus import BusOpenError
+from dbc.secoc import KeyFileError
 from tools.errors import BenchError
 
-COMMANDS = ("sim", "report", "run", "decode", "plot", "latency", "bench", "soak", "observability", "vcan")
+COMMANDS = ("sim", "report", "run", "decode", "plot", "latency", "bench", "soak", "observability", "vcan", "keygen")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (BenchError, ScenarioError) as exc:
+    except (BenchError, ScenarioError, KeyFileError, BusOpenError) as exc:
         print(f"abs-bench {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

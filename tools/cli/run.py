@@ -28,6 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=(".log", ".asc", ".blf"), default=".log", help="capture format (candump .log by default)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor-noise stream")
     p.add_argument("--cmd-timeout", type=float, default=1.0, help="lockstep: seconds the plant waits for each BrakeCmd")
+    p.add_argument("--key-file", type=Path, help="the SecOC key of the nodes ('abs-bench keygen FILE'); "
+                                                 "default: a fresh key for this run in OUT/bench.key")
     p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]",
                    help="inject a fault (repeatable; also [[faults]] in the scenario); kinds: " + ", ".join(KINDS))
     p.set_defaults(func=run)
@@ -49,9 +51,12 @@ def run(args: argparse.Namespace) -> int:
     mode = args.mode or ("realtime" if transport.interface == "socketcan" else "lockstep")
     print(f"abs-bench run: {transport.reason}; mode {mode}{'' if args.mode else ' (default for this transport)'}", flush=True)
     result = run_bench(doc, transport, mode=mode, out=args.out, capture_format=args.format, seed=args.seed,
-                       cmd_timeout_s=args.cmd_timeout, faults=faults)  # fmt: skip
+                       cmd_timeout_s=args.cmd_timeout, faults=faults, key_file=args.key_file)  # fmt: skip
     print(json.dumps(result.summary, indent=2))
     for note in result.notes:
         print(f"abs-bench run: {note}")
     print(f"results in {args.out}/ (trace.csv, params.json, summary.json, figure.png, capture{args.format})")
+    if result.interrupted:
+        print("abs-bench run: interrupted", flush=True)
+        return 130
     return 1 if result.failed else 0

@@ -16,7 +16,8 @@ from typing import Any
 import dbc
 from scenarios.reader import Document
 
-from tools.rig.session import NodeProcess, _bench_send
+from tools.rig.bench_control import BenchSender, run_key
+from tools.rig.session import NodeProcess
 from tools.rig.capture import Capture
 from tools.analysis.capture_log import check_capture, read_capture
 from tools.rig.transport import Hub, Transport
@@ -45,8 +46,10 @@ def soak(doc: Document, transport: Transport, *, seconds: float, out: Path) -> d
         if transport.interface == "remote" and not transport.channel:
             hub = Hub(out / "hub.txt").start()
             transport = Transport("remote", hub.channel, transport.reason)
-        bus_args = ["--interface", transport.interface, "--channel", transport.channel]
+        key = run_key(out, None)
+        bus_args = ["--interface", transport.interface, "--channel", transport.channel, "--key-file", str(key)]
         capture = Capture(out / "capture.log", transport.bus_kwargs())
+        bench = BenchSender(capture.bus, key)
         scenario = str(doc.path)
         ecu = NodeProcess("abs-ecu", [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args,
                                       "--record", str(out / "ecu.f64")], out / "ecu.txt").start()  # fmt: skip
@@ -57,7 +60,7 @@ def soak(doc: Document, transport: Transport, *, seconds: float, out: Path) -> d
                                           "--record", str(out / "plant.f64")], out / "plant.txt").start()  # fmt: skip
         nodes.append(plant)
         plant.wait_ready()
-        _bench_send(capture.bus, dbc.BenchCommand.START, dbc.BenchMode.REALTIME, 1)
+        bench.send(dbc.BenchCommand.START, dbc.BenchMode.REALTIME)
         t0 = time.monotonic()
         time.sleep(min(WARMUP_S, seconds / 2))
         for n in nodes:
@@ -67,7 +70,7 @@ def soak(doc: Document, transport: Transport, *, seconds: float, out: Path) -> d
         for n in nodes:
             rss[n.name]["end_kib"] = rss_kib(n.proc.pid) if n.proc else None
         plant.wait(seconds + 60)
-        _bench_send(capture.bus, dbc.BenchCommand.STOP, dbc.BenchMode.REALTIME, 2)
+        bench.send(dbc.BenchCommand.STOP, dbc.BenchMode.REALTIME, dbc.BenchReason.RUN_COMPLETE)
         ecu.wait(5.0)
     finally:
         for n in reversed(nodes):

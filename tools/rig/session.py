@@ -28,6 +28,7 @@ from scenarios.common import read_run
 from scenarios.faults import Fault, read_faults
 from scenarios.reader import Document
 
+from tools.rig.bench_control import BenchSender, run_key
 from tools.rig.capture import Capture
 from tools.errors import BenchError
 from tools.rig.fault_memory import fault_summary, merge_fault_memory
@@ -49,7 +50,8 @@ class NodeProcess:
 
     def start(self) -> "NodeProcess":
         self._fh = open(self.out, "wb")
-        self.proc = subprocess.Popen(self.argv, stdout=self._fh, stderr=subprocess.STDOUT)
+        # A group of its own: a terminal's Ctrl-C reaches the bench, which stops the node in order.
+        self.proc = subprocess.Popen(self.argv, stdout=self._fh, stderr=subprocess.STDOUT, process_group=0)
         return self
 
     def text(self) -> str:
@@ -109,11 +111,6 @@ class BenchResult:
         return self.interrupted or any(s != 0 for s in self.statuses.values())
 
 
-def _bench_send(bus: Any, command: dbc.BenchCommand, mode: dbc.BenchMode, seq: int) -> None:
-    codec = dbc.get_codec()
-    bus.send(dbc.to_message(*codec.encode(dbc.BenchControl(command, mode, seq & 0xFF, 0))))
-
-
 def _wait_period(plant_record: Path, period: int, mode: str, t_start: float, period_s: float, plant: NodeProcess) -> None:
     """Wait until the plant has reached ``period``: on the wall clock in real time, by its
     record's rows in lockstep (flushed every 50 periods)."""
@@ -132,7 +129,8 @@ def _wait_period(plant_record: Path, period: int, mode: str, t_start: float, per
 
 
 def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capture_format: str = ".log",
-              seed: int = 0, cmd_timeout_s: float = 1.0, faults: tuple[Fault, ...] = ()) -> BenchResult:  # fmt: skip
+              seed: int = 0, cmd_timeout_s: float = 1.0, faults: tuple[Fault, ...] = (),
+              key_file: Path | None = None) -> BenchResult:  # fmt: skip
     """Run the scenario over the bus and write trace, params, summary, figure and capture.
 
     Frame faults go to the plant (``--fault``); ``ecu_kill`` kills the ECU process at its
@@ -146,6 +144,7 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         stale.unlink()
     for stale in ("plant.f64", "plant.json", *(p.name for p in out.glob("ecu*.json"))):
         (out / stale).unlink(missing_ok=True)
+    key = run_key(out, key_file)
     interrupted = False
     notes: list[str] = []
     statuses: dict[str, int] = {}
@@ -156,19 +155,22 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         raise KeyboardInterrupt
 
     old_term = signal.signal(signal.SIGTERM, on_term)
+    old_int = signal.getsignal(signal.SIGINT)
+    bench: BenchSender | None = None
     try:
         if transport.interface == "remote" and not transport.channel:
             hub = Hub(out / "hub.txt").start()
             transport = Transport("remote", hub.channel, transport.reason)
-        bus_args = ["--interface", transport.interface, "--channel", transport.channel]
+        bus_args = ["--interface", transport.interface, "--channel", transport.channel, "--key-file", str(key)]
         capture = Capture(out / f"capture{capture_format}", transport.bus_kwargs())
-        bench_bus = capture.bus  # the bench sends on its capture connection: one hub client fewer
+        # the bench sends on its capture connection: one hub client fewer
+        bench = BenchSender(capture.bus, key)
         scenario = str(doc.path)
 
         def start_ecu(i: int) -> NodeProcess:
             name = "ecu" if i == 0 else f"ecu-{i}"
             node = NodeProcess("abs-ecu" if i == 0 else f"abs-ecu (restart {i})",
-                               [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args,
+                               [sys.executable, "-m", "ecu.node", "--scenario", scenario, *bus_args, "--mode", mode,
                                 "--record", str(out / f"{name}.f64")], out / f"{name}.txt").start()  # fmt: skip
             nodes.append(node)
             node.wait_ready()
@@ -185,7 +187,7 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
         nodes.append(plant)
         plant.wait_ready()
         bmode = dbc.BenchMode.LOCKSTEP if mode == "lockstep" else dbc.BenchMode.REALTIME
-        _bench_send(bench_bus, dbc.BenchCommand.START, bmode, 1)
+        bench.send(dbc.BenchCommand.START, bmode)
         t_start = time.monotonic()
         for i, f in enumerate(process_faults, start=1):
             _wait_period(out / "plant.f64", int(f.start_s / run.period_s), mode, t_start, run.period_s, plant)
@@ -198,28 +200,39 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
             if math.isinf(f.duration_s):
                 continue
             _wait_period(out / "plant.f64", int(f.end_s / run.period_s), mode, t_start, run.period_s, plant)
-            ecu = start_ecu(i)
-            if mode == "lockstep":  # the new ECU must know that time is the frames' sequence
-                _bench_send(bench_bus, dbc.BenchCommand.START, bmode, 3)
+            ecu = start_ecu(i)  # its --mode says whether time is the frames' sequence
         # Real time takes the scenario's duration; lockstep over a slow bus may take longer.
         budget = run.end_time_s * (3.0 if mode == "realtime" else 300.0) + 60.0  # TCG guests are 10-60x slower
         status = plant.wait(budget)
         if status is None:
             notes.append(f"abs-plant did not finish within {budget:.0f} s")
-        _bench_send(bench_bus, dbc.BenchCommand.STOP, bmode, 2)
+        bench.send(dbc.BenchCommand.STOP, bmode, dbc.BenchReason.RUN_COMPLETE)
         if ecu.proc is not None and ecu.proc.poll() is None and ecu.wait(5.0) is None:
             notes.append("abs-ecu did not stop on BenchControl STOP")
     except KeyboardInterrupt:
         interrupted = True
-        notes.append("interrupted: every node stopped, the capture closed")
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the clean-up short
+        notes.append("interrupted: every node stopped, the capture closed; results for the periods done")
     finally:
-        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN if interrupted else old_term)
         for node in reversed(nodes):
             statuses[node.name] = node.stop()
         if capture is not None:
             capture.stop()
         if hub is not None:
             hub.stop()
+    try:
+        return _results(doc, out, transport, mode, capture_format, faults, run.period_s, pcfg, ecfg, nodes, statuses,
+                        interrupted, notes, bench)  # fmt: skip
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+
+
+def _results(doc: Document, out: Path, transport: Transport, mode: str, capture_format: str, faults: tuple[Fault, ...],
+             period_s: float, pcfg: Any, ecfg: Any, nodes: list[NodeProcess], statuses: dict[str, int],
+             interrupted: bool, notes: list[str], bench: BenchSender | None) -> BenchResult:  # fmt: skip
+    """Join the nodes' records and write the results (also after an interruption)."""
     for node in nodes:
         if statuses.get(node.name, 0) not in (0, -signal.SIGTERM) and not node.killed_by_us:
             notes.append(f"{node.name} failed (status {statuses[node.name]}): {node.last_line()}")
@@ -234,14 +247,34 @@ def run_bench(doc: Document, transport: Transport, *, mode: str, out: Path, capt
     memory: dict[str, dict] = {}
     for _, meta in ecu_parts:
         merge_fault_memory(memory, meta.get("fault_memory", {}))
+    for who, meta in [("abs-plant", plant_meta)] + [("abs-ecu", m) for _, m in ecu_parts]:
+        ended = meta.get("ended_by")
+        if ended and bench is not None and not bench.sent_by_us(ended):
+            notes.append(f"{who} ended by a BenchControl {ended.get('command')} the bench did not send "
+                         f"(reason {ended.get('reason')}, seq {ended.get('seq')})")  # fmt: skip
+            statuses[who] = statuses.get(who) or 4
     extra = {"transport": {"interface": transport.interface, "channel": transport.channel, "why": transport.reason},
              "mode": mode, "capture": str(out / f"capture{capture_format}"), "node_status": statuses, "notes": notes,
              "plant_counters": {k: v for k, v in plant_meta.items() if k != "columns"},
              "ecu_counters": [{k: v for k, v in meta.items() if k not in ("columns", "fault_memory")} for _, meta in ecu_parts],
-             **fault_summary(faults, memory, cols, run.period_s)}  # fmt: skip
+             "intrusion": {"abs-plant": plant_meta.get("intrusion", {}),
+                           "abs-ecu": _merged_intrusion([m for _, m in ecu_parts])},
+             **fault_summary(faults, memory, cols, period_s)}  # fmt: skip
+    if interrupted:
+        extra["interrupted"] = f"interrupted after {len(cols.get('t_s', []))} periods; results for the periods done"
     extra.update(_capture_checks(out / f"capture{capture_format}"))
     summary = write_results(out, doc.name, cols, pcfg, ecfg, stopped, extra)
     return BenchResult(summary, statuses, interrupted, notes)
+
+
+def _merged_intrusion(metas: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """The intrusion reports of the ECU and its restarts, counts added."""
+    out: dict[str, dict[str, int]] = {}
+    for meta in metas:
+        for fid, kinds in meta.get("intrusion", {}).items():
+            for kind, n in kinds.items():
+                out.setdefault(fid, {})[kind] = out.get(fid, {}).get(kind, 0) + n
+    return out
 
 
 def _concat(records: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

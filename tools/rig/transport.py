@@ -28,8 +28,11 @@ class Transport:
     channel: str
     reason: str = ""
 
-    def bus_kwargs(self) -> dict[str, str]:
-        return {"interface": self.interface, "channel": self.channel}
+    def bus_kwargs(self) -> dict[str, object]:
+        kw: dict[str, object] = {"interface": self.interface, "channel": self.channel}
+        if self.interface == "socketcan":
+            kw["fd"] = True  # the SecOC-secured control messages are CAN FD frames
+        return kw
 
 
 def vcan_present(name: str = "vcan0") -> bool:
@@ -87,7 +90,8 @@ class Hub:
     def start(self, timeout_s: float = 10.0) -> "Hub":
         log = open(self.log_path, "wb") if self.log_path else subprocess.DEVNULL
         cmd = [sys.executable, "-m", "can_remote", "-i", "virtual", "-c", "abs-bench", "-H", HUB_HOST, "-p", str(self.port), "-v"]
-        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, process_group=0)  # Ctrl-C: the bench stops it
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

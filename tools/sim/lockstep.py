@@ -3,18 +3,23 @@
 The plant gives period k's frames, the ECU takes each and answers, the plant takes the
 answers and integrates; no bus, no threads, so no scheduler between the two. The same
 node objects (``ecu.bus_node``, ``plant_emulator.bus_node``) as the separate processes
-drive, for tests and for the benchmark's speed figure.
+drive, for tests and for the benchmark's speed figure. Authenticated as on the bus: with
+the ``secoc`` given, or a fresh random key for the run (``unauthenticated=True``: the
+benchmark's baseline). ``attacker``: a third node on the same "bus" (tests): it sees
+every frame and may add frames of its own for either node.
 """
 
 from __future__ import annotations
 
 import gc
+import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from dbc import CanFrame
+from dbc import CanFrame, SecOC
 from dbc.record import names
 from ecu import record as ecu_record
 from ecu.bus_node import EcuNode
@@ -51,8 +56,15 @@ class InProcessRun:
         return self.periods * self.plant.cfg.period_s / self.wall_s if self.wall_s > 0 else float("inf")
 
 
-def _to_ecu(ecu: EcuNode | None, frames: list[CanFrame], plant: PlantNode, rows: list) -> None:
+# attacker(k, frames seen) -> (frames for the ECU, frames for the plant), added after the genuine ones
+Attacker = Callable[[int, list[CanFrame]], tuple[list[CanFrame], list[CanFrame]]]
+
+
+def _to_ecu(ecu: EcuNode | None, frames: list[CanFrame], plant: PlantNode, rows: list,
+            seen: list[CanFrame] | None = None) -> None:  # fmt: skip
     """Hand the plant's frames to the ECU (if it runs) and its answers back to the plant."""
+    if seen is not None:
+        seen.extend(frames)
     if ecu is None:
         return
     clock = time.perf_counter
@@ -60,13 +72,16 @@ def _to_ecu(ecu: EcuNode | None, frames: list[CanFrame], plant: PlantNode, rows:
         reaction = ecu.receive(f, clock())
         for g in reaction.frames:
             plant.receive(g)
+        if seen is not None:
+            seen.extend(reaction.frames)
         if reaction.row is not None:
             ecu.answered(clock())
             rows.append(reaction.row)
 
 
-def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None,
-                 faults: tuple[Fault, ...] = ()) -> InProcessRun:  # fmt: skip
+def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None, faults: tuple[Fault, ...] = (),
+                 secoc: SecOC | None = None, unauthenticated: bool = False,
+                 attacker: Attacker | None = None) -> InProcessRun:  # fmt: skip
     """Run the scenario in lockstep through both nodes in this thread.
 
     Frame faults go to the plant's injector; ``ecu_kill`` is played by not handing frames
@@ -75,12 +90,14 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
     """
     run = read_run(doc)
     faults = read_faults(doc, run.period_s) + tuple(faults)
+    if secoc is None and not unauthenticated:
+        secoc = SecOC(os.urandom(16))  # a key for this run only
     plant = PlantNode(plant_config(doc), end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps,
-                      lockstep=True, seed=seed, faults=faults)  # fmt: skip
+                      lockstep=True, seed=seed, faults=faults, secoc=secoc)  # fmt: skip
     ecfg = ecu_config(doc)
 
     def fresh_ecu() -> EcuNode:
-        node = EcuNode(ecfg)
+        node = EcuNode(ecfg, secoc=secoc)
         node.lockstep = True  # as the bench's START (mode LOCKSTEP) would say
         return node
 
@@ -110,8 +127,14 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
             elif not dead and ecu is None:
                 ecu = fresh_ecu()  # restarted: a fresh process knows nothing
                 restarts += 1
+            seen: list[CanFrame] | None = None if attacker is None else []
             seq, frames = plant.period(k)
-            _to_ecu(ecu, frames, plant, ecu_rows)
+            _to_ecu(ecu, frames, plant, ecu_rows, seen)
+            if attacker is not None and seen is not None:
+                to_ecu, to_plant = attacker(k, seen)
+                for f in to_plant:
+                    plant.receive(f)
+                _to_ecu(ecu, to_ecu, plant, ecu_rows)
             cmd, late = plant.command(seq)
             end = plant.end_period(k, seq, cmd, late)
             plant_rows.append(end.row)

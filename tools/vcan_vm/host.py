@@ -12,6 +12,7 @@ IFACE = "vcan0"
 SETUP_COMMANDS: tuple[str, ...] = (
     "sudo modprobe vcan",
     "sudo ip link add dev vcan0 type vcan",
+    "sudo ip link set vcan0 mtu 72",
     "sudo ip link set up vcan0",
 )
 _IFF_UP = 0x1

@@ -38,6 +38,7 @@ done
 
 ip link set up dev lo
 ip link add dev vcan0 type vcan || fail "ip link add dev vcan0 type vcan failed"
+ip link set vcan0 mtu 72 || fail "ip link set vcan0 mtu 72 failed"
 ip link set up vcan0 || fail "ip link set up vcan0 failed"
 
 job=
