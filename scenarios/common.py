@@ -61,14 +61,22 @@ class VehicleData:
         return self.C_v * self.r_w / self.M_v
 
 
+MIN_PERIOD_S = 1e-4  # 100 us: below that no Python node answers in time, and the nodes' allocations grow
+MAX_PERIODS = 1_000_000  # 1000 s at 1 ms: a stop takes seconds, a soak repeats stops
+
+
 def read_run(doc: Document) -> RunConfig:
     sec = doc.section("run")
     cfg = RunConfig(
-        period_s=sec.quantity("period", "s", 1e-3, positive=True, max=0.1),
+        period_s=sec.quantity("period", "s", 1e-3, min=MIN_PERIOD_S, max=0.1),
         end_time_s=sec.quantity("end_time", "s", positive=True),
         stop_speed_mps=sec.quantity("stop_speed", "m/s", 0.5, positive=True),
         description=sec.text("description"),
     )
+    periods = cfg.end_time_s / cfg.period_s
+    if periods > MAX_PERIODS:  # the nodes allocate per period (noise, records): refuse before they try
+        raise sec.error("end_time", f"{cfg.end_time_s:g} s is {periods:.3g} periods of {cfg.period_s:g} s; "
+                                    f"at most {MAX_PERIODS:,} periods")  # fmt: skip
     sec.done()
     return cfg
 

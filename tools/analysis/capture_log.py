@@ -20,8 +20,9 @@ checks stay vectorised: a 60 s capture at 1 ms (~200k frames) reads and checks i
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterable
-from dataclasses import asdict, dataclass
+import io
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +63,9 @@ class Capture:
     codec: Codec
     error_frames: int = 0
     remote_frames: int = 0
+    fd_frames: int = 0  # CAN FD data frames among the rows (the secured messages are FD)
+    format_mismatch: int = 0  # data frames whose FD/classic format is not their message's
+    skipped: tuple[tuple[int, str], ...] = ()  # (line number, why) of unparsable lines
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -147,15 +151,40 @@ def load_codec(dbc_path: str | Path | None = None) -> Codec:
         raise BenchError(f"{path}: not a loadable DBC ({_one_line(exc)})") from None
 
 
-def read_capture(path: str | Path, codec: Codec | None = None) -> Capture:
-    """Read a capture with ``can.LogReader`` (format by suffix) and decode every frame.
+def _log_lines(path: Path, skipped: list[tuple[int, str]], strict: bool) -> Iterator[can.Message]:
+    """A candump .log line by line through python-can's own parser (``CanutilsLogReader``),
+    so that one truncated or garbled line costs that line only: it is skipped and noted
+    with its number (``strict``: refused, naming it)."""
+    with open(path, errors="replace") as fh:
+        for n, line in enumerate(fh, start=1):
+            if not line.strip():
+                continue
+            try:
+                yield from can.io.CanutilsLogReader(io.StringIO(line))
+            except Exception as exc:  # noqa: BLE001 - whatever the parser makes of a garbled line
+                if strict:
+                    raise CaptureError(f"{path}:{n}: unparsable line ({_one_line(exc)}); without --strict it is skipped") from None
+                skipped.append((n, _one_line(exc)))
 
+
+def read_capture(path: str | Path, codec: Codec | None = None, *, strict: bool = False) -> Capture:
+    """Read a capture with python-can's readers (format by suffix) and decode every frame.
+
+    A candump ``.log`` is read line by line: unparsable lines are skipped and listed in
+    ``Capture.skipped`` with their numbers (``strict``: the first one is refused instead).
     Raises :class:`CaptureError` (one line) for a missing file, an unknown format, a file
     python-can cannot parse, or one without a single CAN frame.
     """
     path = Path(path)
     if not path.is_file():
         raise CaptureError(f"{path}: no such capture file")
+    if path.suffix == ".log":
+        skipped: list[tuple[int, str]] = []
+        cap = capture_from_messages(_log_lines(path, skipped, strict), codec, path)
+        cap = replace(cap, skipped=tuple(skipped))
+        if len(cap) == 0:
+            raise CaptureError(f"{path}: no CAN frames in it (empty, or not a .log capture)")
+        return cap
     try:
         reader = can.LogReader(path)
     except ValueError as exc:  # python-can's answer to an unknown suffix
@@ -188,7 +217,7 @@ def capture_from_messages(
     reasons: list[int] = []
     decoded: list[Frame | Rejected] = []
     payload = bytearray()
-    errors = remotes = 0
+    errors = remotes = fds = mismatched = 0
     for m in messages:
         if m.is_error_frame:
             errors += 1
@@ -197,6 +226,22 @@ def capture_from_messages(
             remotes += 1
             continue
         data = bytes(m.data)
+        fds += m.is_fd
+        try:
+            spec = None if m.is_extended_id else codec.spec(m.arbitration_id)
+        except KeyError:
+            spec = None
+        if spec is not None and spec.is_fd != bool(m.is_fd):
+            mismatched += 1  # e.g. an FD frame on a classic message's ID: not that message
+            d: Frame | Rejected = Rejected(m.arbitration_id, Rejection.WRONG_DLC, spec.name)
+            t.append(m.timestamp)
+            ids.append(m.arbitration_id)
+            ext.append(m.is_extended_id)
+            dlcs.append(len(data))
+            payload += data[:8].ljust(8, b"\0")
+            decoded.append(d)
+            reasons.append(reason_of[d.reason])
+            continue
         t.append(m.timestamp)
         ids.append(m.arbitration_id)
         ext.append(m.is_extended_id)
@@ -219,6 +264,8 @@ def capture_from_messages(
         codec=codec,
         error_frames=errors,
         remote_frames=remotes,
+        fd_frames=fds,
+        format_mismatch=mismatched,
     )
 
 
@@ -355,6 +402,10 @@ class CaptureReport:
     seq: SeqReport
     pairing: PairingReport
     failures: tuple[str, ...] = ()
+    # frames by class: classic and FD data frames, remote and error frames, data frames in
+    # the wrong format for their message (counted as that message's WRONG_DLC)
+    frame_classes: dict[str, int] | None = None
+    skipped_lines: tuple[tuple[int, str], ...] = ()  # unparsable lines of a .log (line number, why)
 
     @property
     def ok(self) -> bool:
@@ -465,6 +516,9 @@ def check_capture(cap: Capture, pairing: Pairing | None = None) -> CaptureReport
         seq=seq,
         pairing=pairs,
         failures=tuple(failures),
+        frame_classes={"classic": len(cap) - cap.fd_frames, "fd": cap.fd_frames, "remote": cap.remote_frames,
+                       "error": cap.error_frames, "format_mismatch": cap.format_mismatch},  # fmt: skip
+        skipped_lines=cap.skipped,
     )
 
 
@@ -479,8 +533,12 @@ def format_report(report: CaptureReport) -> str:
     lines.append("frames: " + ", ".join(f"{m} {n}" for m, n in report.counts.items()))
     if report.unknown_ids:
         lines.append("unknown IDs: " + ", ".join(f"{i} x{n}" for i, n in report.unknown_ids.items()))
-    if report.error_frames:
-        lines.append(f"error frames: {report.error_frames}")
+    if report.frame_classes:
+        lines.append("frame classes: " + ", ".join(f"{k} {n}" for k, n in report.frame_classes.items()))
+    if report.skipped_lines:
+        lines.append(f"skipped {len(report.skipped_lines)} unparsable lines: "
+                     + ", ".join(str(n) for n, _ in report.skipped_lines[:10])
+                     + (", ..." if len(report.skipped_lines) > 10 else ""))  # fmt: skip
     for m, r in report.rejections.items():
         lines.append(f"rejected {m}: " + ", ".join(f"{k} {n}" for k, n in r.items()))
     s, p = report.seq, report.pairing

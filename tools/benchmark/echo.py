@@ -49,8 +49,10 @@ class NaiveEcho:
                 "BrakeCmd_Seq": signals["WheelSpeed_Seq"],
                 "BrakeTorqueReq": signals["BrakeDemand"],
                 "EcuFaultFlags": 0,
+                "BrakeCmd_Freshness": 0,  # SecOC left out: a naive node
+                "BrakeCmd_MAC": 0,
             })  # fmt: skip
-            self.bus.send(can.Message(arbitration_id=self.answer_id, data=data, is_extended_id=False))
+            self.bus.send(can.Message(arbitration_id=self.answer_id, data=data, is_extended_id=False, is_fd=len(data) > 8))
             self.counter = (self.counter + 1) % 16
             self.answered += 1
         elif signals.get("BenchCommand") == "STOP":

@@ -32,6 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Decode a capture (.log, .asc, .blf) with the bus contract; with --check "
                                    "print only the contract check. Exit status 1 when the check fails.")  # fmt: skip
     p.add_argument("log", type=Path, metavar="LOG", help="capture file (.log, .asc or .blf)")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse a .log with an unparsable line (default: skip it and report its number)")
     p.add_argument("--dbc", type=Path, help="DBC to decode with (default: the packaged abs_bench.dbc)")
     p.add_argument("--check", action="store_true", help="print only the check report")
     p.add_argument("--json", action="store_true",
@@ -40,7 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    cap = read_capture(args.log, load_codec(args.dbc))
+    cap = read_capture(args.log, load_codec(args.dbc), strict=args.strict)
+    report_skipped(cap, "decode")
     report = check_capture(cap)
     try:
         if args.check:
@@ -55,6 +58,12 @@ def run(args: argparse.Namespace) -> int:
     except BrokenPipeError:  # `abs-bench decode cap.log | head`: the reader has gone
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0 if report.ok else 1
+
+
+def report_skipped(cap: Capture, command: str) -> None:
+    """One line on stderr per unparsable line that was skipped, with its number."""
+    for n, why in cap.skipped:
+        print(f"abs-bench {command}: {cap.path}:{n}: skipped an unparsable line ({why})", file=sys.stderr)
 
 
 def write_lines(lines: Iterator[str], chunk: int = 4096) -> None:

@@ -22,6 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "percentiles and the cycle times of the periodic messages; exit 1 when a "
                                    "threshold given is broken.")  # fmt: skip
     p.add_argument("log", type=Path, metavar="LOG", help="capture file (.log, .asc or .blf)")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse a .log with an unparsable line (default: skip it and report its number)")
     p.add_argument("--out", type=Path, metavar="DIR", help="where latency.json and latency_hist.png go (default: LOG's directory)")
     p.add_argument("--dbc", type=Path, help="DBC with the cycle times (default: the packaged abs_bench.dbc)")
     p.add_argument("--max-p99-us", type=float, metavar="X", help="limit on the reaction-time p99")
@@ -34,7 +36,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     codec = load_codec(args.dbc)
-    cap = read_capture(args.log, codec)
+    cap = read_capture(args.log, codec, strict=args.strict)
+    from tools.cli.decode import report_skipped
+
+    report_skipped(cap, "latency")
     thresholds = Thresholds(args.max_p99_us, args.max_p999_us, args.max_unanswered,
                             args.max_jitter_p99_us, args.max_gaps)  # fmt: skip
     pairing = pair_answers(cap)

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import can
 
+from dbc.bus import open_bus
+
 FORMATS = (".log", ".asc", ".blf")
 RECEIVE_BUFFER_BYTES = 16 << 20  # about 16,000 frames of backlog on vcan
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux; past net.core.rmem_max, needs CAP_NET_ADMIN
@@ -42,11 +44,13 @@ def widen_receive_buffer(bus: can.BusABC, size: int = RECEIVE_BUFFER_BYTES) -> i
 class Capture:
     """Records everything on the bus into ``path`` from ``start`` to ``stop``."""
 
-    def __init__(self, path: Path, bus_kwargs: dict[str, str]):
+    def __init__(self, path: Path, bus_kwargs: dict[str, object]):
         if path.suffix not in FORMATS:
             raise ValueError(f"capture format {path.suffix!r}: not one of {', '.join(FORMATS)}")
         self.path = path
-        self.bus = can.Bus(**bus_kwargs, receive_own_messages=True)
+        kw = dict(bus_kwargs)
+        interface, channel = kw.pop("interface", None), kw.pop("channel", None)
+        self.bus = open_bus(interface, channel, receive_own_messages=True, **kw)  # one line if it cannot
         self.receive_buffer_bytes = widen_receive_buffer(self.bus)
         self.writer = can.Logger(str(path))
         self.notifier = can.Notifier(self.bus, [self.writer], timeout=0.05)
