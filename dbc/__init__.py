@@ -9,7 +9,7 @@ from .native import use_compiled
 __path__ = use_compiled(__name__, __path__)  # the mypyc build, when fresh (dbc/native.py)
 
 from .bus import BusOpenError, open_bus
-from .rawcan import ERROR, EXTENDED, REMOTE, CanFrame, FrameIO, frame_of, message_of
+from .rawcan import ERROR, EXTENDED, FD, REMOTE, CanFrame, FrameIO, frame_of, message_of
 from .sequence import SEQ_MODULO, seq_step, unwrap
 from .record import Column, RowRecorder, read_record
 from .codec import (
@@ -52,6 +52,7 @@ __all__ = [
     "CanFrame",
     "ERROR",
     "EXTENDED",
+    "FD",
     "REMOTE",
     "FrameIO",
     "SEQ_MODULO",

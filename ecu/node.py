@@ -30,13 +30,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--channel", help="channel; default: python-can's config (CAN_CHANNEL, config file)")
     p.add_argument("--record", type=Path, help="append what the ECU computes each period here (raw .f64 + .json header)")
     p.add_argument("--max-idle", type=float, help="exit after this many seconds without any frame")
-    p.add_argument("--key-file", type=Path, required=True, help="the SecOC key shared by the nodes ('abs-bench keygen FILE')")
+    auth = p.add_mutually_exclusive_group(required=True)
+    auth.add_argument("--key-file", type=Path, help="the SecOC key shared by the nodes ('abs-bench keygen FILE')")
+    auth.add_argument("--no-auth", action="store_true",
+                      help="no SecOC: accept unauthenticated frames (only the benchmark's baseline; never on a shared bus)")
     p.add_argument("--mode", choices=("realtime", "lockstep"),
                    help="timing mode, fixed from the start (default: the first BenchControl START's, else realtime)")
     args = p.parse_args(argv)
     try:
         cfg = ecu_config(load(args.scenario))
-        secoc = dbc.SecOC.from_file(args.key_file)
+        secoc = None if args.no_auth else dbc.SecOC.from_file(args.key_file)
     except (ScenarioError, dbc.KeyFileError) as exc:
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2

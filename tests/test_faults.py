@@ -52,9 +52,9 @@ def test_corrupted_frame_bad_crc_rejected_not_answered():
     assert longest_lock_s(c, T)[0] <= KEEPS_CONTROL_LOCK_LIMIT_S
 
 
-def test_duplicated_frames_are_dropped_as_repeated_counters():
+def test_duplicated_frames_are_dropped_as_replays():
     r, c = run("duplicate@1s+20ms")
-    assert r.fault_memory["REPEATED_COUNTER"]["count"] == 20
+    assert r.fault_memory["STALE_FRESHNESS"]["count"] == 20  # SecOC's freshness sees a duplicate before E2E
     assert r.plant.counters.lost == 0  # every period still answered once
     assert longest_lock_s(c, T)[0] <= KEEPS_CONTROL_LOCK_LIMIT_S
 

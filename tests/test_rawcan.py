@@ -31,8 +31,8 @@ def test_frames_sent_on_the_raw_socket_are_struct_can_frame(pair):
     assert io.raw
     fid, data = dbc.get_codec().encode(dbc.BrakeCmd(3, dbc.EcuMode.ABS_ACTIVE, 77, 512.5, dbc.FaultFlag.NONE))
     io.send(dbc.CanFrame(fid, data))
-    can_id, length, payload = struct.unpack("=IB3x8s", b.recv(72))
-    assert (can_id, length, payload) == (fid, 8, data)
+    can_id, length, flags, payload = struct.unpack("=IBB2x64s", b.recv(72))  # a secured message: canfd_frame
+    assert (can_id, length, flags & 0x01, payload[:length]) == (fid, 16, 0x01, data)
 
 
 def test_received_raw_frames_decode_with_their_flags(pair):
@@ -68,7 +68,7 @@ def test_without_a_raw_socket_the_same_frames_go_through_python_can():
 def test_decode_frame_reads_a_can_fd_frame_whole():
     buf = struct.pack("=IBBBB64s", 0x0B0, 12, 0, 0, 0, bytes(range(64)))
     f = decode_frame(buf)
-    assert (f.arbitration_id, bytes(f.data), f.flags) == (0x0B0, bytes(range(12)), 0)
+    assert (f.arbitration_id, bytes(f.data), f.flags) == (0x0B0, bytes(range(12)), dbc.FD)
 
 
 def test_the_capture_widens_a_socket_buffer_and_leaves_other_buses_alone():

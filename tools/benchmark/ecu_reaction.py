@@ -21,7 +21,9 @@ SCENARIO = "paper-fig5"
 
 def argv(python: str, interface: str, channel: str, scenario: str = SCENARIO) -> list[str]:
     """The command line of the ECU node (``abs-ecu``)."""
-    return [python, "-m", "ecu.node", "--scenario", scenario, "--interface", interface, "--channel", channel]
+    # Unauthenticated: the driver's frames are made ahead of the run, so a freshness value
+    # (their send time) cannot be in them; the cost of SecOC itself is not in this figure.
+    return [python, "-m", "ecu.node", "--scenario", scenario, "--interface", interface, "--channel", channel, "--no-auth"]
 
 
 def cross_check(capture: Path, reaction_us: np.ndarray, warmup: int) -> list[str]:

@@ -189,7 +189,7 @@ def _feed(node: EcuShell | _UnderCProfile, feeder: can.BusABC, periods: list[tup
                 t1 = clock()
                 if f is None:
                     raise RuntimeError("the profile's feeder frames did not arrive")
-                node.handle(f)
+                node.handle([f])
                 t2 = clock()
                 recv_ns += t1 - t0
                 handle_ns += t2 - t1

@@ -18,6 +18,7 @@ from pathlib import Path
 import can
 
 import dbc
+from tools.rig.bench_control import BenchSender, run_key
 from tools.rig.session import NodeProcess
 from tools.rig.transport import Transport
 
@@ -36,28 +37,29 @@ def run_pair(transport: Transport, scenario: str, mode: str, out: Path, name: st
              python: str = sys.executable, ready_timeout_s: float = 120.0, run_timeout_s: float = 600.0) -> PairRun:  # fmt: skip
     """abs-ecu and abs-plant ``--mode MODE`` on ``transport``; the capture is ``out/NAME.log``."""
     out.mkdir(parents=True, exist_ok=True)
-    bus_args = ["--interface", transport.interface, "--channel", transport.channel]
-    ecu = NodeProcess("abs-ecu", ecu_reaction.argv(python, transport.interface, transport.channel, scenario),
-                      out / f"{name}-ecu.txt")  # fmt: skip
+    key = run_key(out, None)
+    bus_args = ["--interface", transport.interface, "--channel", transport.channel, "--key-file", str(key)]
+    ecu_argv = [a for a in ecu_reaction.argv(python, transport.interface, transport.channel, scenario) if a != "--no-auth"]
+    ecu = NodeProcess("abs-ecu", [*ecu_argv, "--key-file", str(key)], out / f"{name}-ecu.txt")
     plant = NodeProcess("abs-plant", [python, "-m", "plant_emulator.node", "--scenario", scenario, *bus_args,
                                       "--mode", mode, "--wait-start", "--start-timeout", str(ready_timeout_s)],
                         out / f"{name}-plant.txt")  # fmt: skip
     path = out / f"{name}.log"
     sniffer = None
     bench_mode = dbc.BenchMode.LOCKSTEP if mode == "lockstep" else dbc.BenchMode.REALTIME
-    codec = dbc.get_codec()
     try:
         ecu.start()
         plant.start()
         ecu.wait_ready(ready_timeout_s)
         plant.wait_ready(ready_timeout_s)
         sniffer = open_sniffer(path, transport)
-        with can.Bus(**transport.bus_kwargs()) as bench:
-            bench.send(dbc.to_message(*codec.encode(dbc.BenchControl(dbc.BenchCommand.START, bench_mode, 1, 0))))
+        with can.Bus(**transport.bus_kwargs()) as bus:
+            bench = BenchSender(bus, key)
+            bench.send(dbc.BenchCommand.START, bench_mode)
             status = plant.wait(run_timeout_s)
             if status is None:
                 raise TimeoutError(f"abs-plant did not finish within {run_timeout_s:g} s")
-            bench.send(dbc.to_message(*codec.encode(dbc.BenchControl(dbc.BenchCommand.STOP, bench_mode, 2, 0))))
+            bench.send(dbc.BenchCommand.STOP, bench_mode, dbc.BenchReason.RUN_COMPLETE)
         time.sleep(0.1)
     finally:
         if sniffer is not None:

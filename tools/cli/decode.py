@@ -91,6 +91,8 @@ class _Layout:
             pos = {f.signal.name: i for i, f in enumerate(spec.fields)}
             cols = []
             for sig in spec.message.signals:
+                if sig.name.endswith(("_Freshness", "_MAC")):
+                    continue  # SecOC's trailer: checked by the receivers, not a value to read
                 # None: not a frame field, i.e. the E2E CRC, taken from the payload byte
                 cols.append((sig.name, pos.get(sig.name), sig.unit or "", _decimals(sig.scale)))
             self.by_type[spec.frame_type] = (spec.name, cols)
