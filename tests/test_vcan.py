@@ -58,6 +58,10 @@ RUN_S = 600.0  # a whole run ends within this
 CANGEN_FRAMES = 150
 FAKE_SEQ = 40000  # WheelSpeed seqs of forged frames: the plant never sends them in a short run
 CODEC = dbc.get_codec()
+KEY_FILE = Path(os.environ.get("TMPDIR", "/tmp")) / f"abs-bench-vcan-{os.getpid()}.key"  # the nodes' SecOC key
+if not KEY_FILE.exists():
+    dbc.keygen(KEY_FILE)
+BENCH_TX = CODEC.transmitter(dbc.SecOC.from_file(KEY_FILE))  # the bench's commands are authenticated
 BIN = Path(sys.executable).parent  # the venv's console scripts
 
 
@@ -134,7 +138,8 @@ def bad_crc(f: LogFrame) -> LogFrame:
 
 def bench_control(command: dbc.BenchCommand, seq: int) -> LogFrame:
     """The bench's BenchControl frame for a lockstep run (what abs-bench run sends)."""
-    return encoded(dbc.BenchControl(command, dbc.BenchMode.LOCKSTEP, seq, 0))
+    reason = dbc.BenchReason.RUN_COMPLETE if command is dbc.BenchCommand.STOP else dbc.BenchReason.UNSPECIFIED
+    return frame(*BENCH_TX.encode(dbc.BenchControl(command, dbc.BenchMode.LOCKSTEP, seq, 0, reason)))
 
 
 def command(name: str, module: str) -> list[str]:
@@ -410,7 +415,7 @@ def noisy(scenario: Path, tmp_path_factory: pytest.TempPathFactory) -> NoisyRun:
 
 def noisy_run(scenario: Path, d: Path) -> NoisyRun:
     """One run of ``noisy`` in folder ``d``."""
-    bus = ["--scenario", str(scenario), "--interface", "socketcan", "--channel", CHANNEL]
+    bus = ["--scenario", str(scenario), "--interface", "socketcan", "--channel", CHANNEL, "--key-file", str(KEY_FILE)]
     start, stop = bench_control(dbc.BenchCommand.START, 1), bench_control(dbc.BenchCommand.STOP, 2)
     before, during = forged_for_ecu(FAKE_SEQ), [*forged_for_plant(), *forged_for_ecu(FAKE_SEQ + 100)]
     cangen = ["cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r", "-n", str(CANGEN_FRAMES), "-v"]
