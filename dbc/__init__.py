@@ -5,7 +5,7 @@ See ``dbc/README.md`` for the message table, the E2E data IDs and the rejection 
 """
 
 from .bus import BusOpenError, open_bus
-from .rawcan import ERROR, EXTENDED, REMOTE, CanFrame, FrameIO, frame_of, message_of
+from .rawcan import ERROR, EXTENDED, FD, REMOTE, CanFrame, FrameIO, frame_of, message_of
 from .sequence import SEQ_MODULO, seq_step, unwrap
 from .record import Column, RowRecorder, read_record
 from .codec import (
@@ -14,6 +14,7 @@ from .codec import (
     Receiver,
     Rejected,
     Rejection,
+    Transmitter,
     frame_id,
     get_codec,
     quantise,
@@ -22,13 +23,16 @@ from .codec import (
 from .database import DBC_PATH, cycle_time_ms, e2e_data_ids, load_database, send_type
 from .e2e import E2EStatus, P2Checker, Profile2, check_counter, reference_crc
 from .layout import LayoutError
+from .secoc import KeyFileError, SecOC, SecOCStatus, keygen, load_key, wall_clock_us
 from .messages import (
     MESSAGE_TYPES,
     BenchCommand,
     BenchControl,
     BenchMode,
+    BenchReason,
     BrakeCmd,
     EcuDiag,
+    IdsKind,
     EcuMode,
     EcuStatus,
     FaultFlag,
@@ -46,6 +50,7 @@ __all__ = [
     "CanFrame",
     "ERROR",
     "EXTENDED",
+    "FD",
     "REMOTE",
     "FrameIO",
     "SEQ_MODULO",
@@ -64,6 +69,15 @@ __all__ = [
     "BenchCommand",
     "BenchControl",
     "BenchMode",
+    "BenchReason",
+    "IdsKind",
+    "KeyFileError",
+    "SecOC",
+    "SecOCStatus",
+    "Transmitter",
+    "keygen",
+    "load_key",
+    "wall_clock_us",
     "BrakeCmd",
     "Codec",
     "E2EStatus",

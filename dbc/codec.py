@@ -34,7 +34,8 @@ from typing import TYPE_CHECKING, Any, NamedTuple, get_type_hints
 from cantools.database.can import Database, Message
 
 from .database import cycle_time_ms, e2e_data_ids, load_database, send_type
-from .e2e import E2EStatus, P2Checker, Profile2
+from .e2e import E2EStatus, P2Checker, Profile2, check_counter
+from .secoc import SecOC, SecOCLayout, SecOCRx, SecOCStatus, SecOCTx, secoc_layout, secoc_signals
 from .layout import (
     Field,
     LayoutError,
@@ -59,6 +60,8 @@ class Rejection(enum.Enum):
     REPEATED_COUNTER = "repeated E2E counter"
     SKIPPED_COUNTER = "skipped E2E counter"
     OUT_OF_RANGE = "value out of range or not in its value table"
+    BAD_MAC = "SecOC authenticator did not verify"  # forged (no key), or corrupted past the CRC
+    STALE_FRESHNESS = "SecOC freshness not newer than the last accepted, or too old"  # a replay
 
 
 class Rejected(NamedTuple):
@@ -80,6 +83,9 @@ _E2E_OK = E2EStatus.OK  # module constant: Enum class attribute access is slow o
 # INITIAL): the ECU must answer the plant's very first WheelSpeed, and after a timeout the
 # first good frame resynchronises at once. Its CRC has been checked all the same.
 _E2E_INITIAL = E2EStatus.INITIAL
+_SECOC_OK = SecOCStatus.OK
+_REASON_OF_SECOC = {SecOCStatus.BAD_MAC: Rejection.BAD_MAC, SecOCStatus.STALE: Rejection.STALE_FRESHNESS}
+FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)  # CAN FD payload sizes above 8 bytes
 
 
 class MessageSpec:
@@ -87,7 +93,7 @@ class MessageSpec:
 
     __slots__ = (
         "message", "name", "frame_id", "length", "frame_type", "fields", "e2e",
-        "cycle_time_ms", "send_type", "pack", "unpack", "raw",
+        "cycle_time_ms", "send_type", "pack", "unpack", "secoc", "is_fd", "raw",
     )
 
     def __init__(self, message: Message, frame_type: type) -> None:
@@ -98,25 +104,35 @@ class MessageSpec:
         self.frame_type = frame_type
         self.cycle_time_ms = cycle_time_ms(message)
         self.send_type = send_type(message)
-        if message.is_extended_frame or message.is_fd or message.length != 8:
-            raise LayoutError(f"{self.name}: the contract uses classic 8-byte standard frames")
+        self.is_fd: bool = message.is_fd
+        if message.is_extended_frame or (message.length not in FD_LENGTHS if message.is_fd else message.length != 8):
+            raise LayoutError(f"{self.name}: the contract uses standard frames of 8 bytes (classic) or an FD size")
         data_ids = e2e_data_ids(message)
+        skip: frozenset[str] = frozenset()
+        self.e2e: Profile2 | None = None
+        self.secoc: SecOCLayout | None = None
         self.raw: bool = get_type_hints(frame_type) == {"pdu": bytes}
         if self.raw:
             self._check_raw_layout(data_ids)
-            self.e2e = None
             self.fields = ()
             self.pack = _pack_raw
             self.unpack = _unpack_raw(frame_type)
             return
-        skip: frozenset[str] = frozenset()
-        self.e2e: Profile2 | None = None
         if data_ids is not None:
             self.e2e = Profile2(data_ids)
             skip = frozenset({self._check_e2e_layout()})
+        self.secoc = secoc_layout(message)
+        if self.secoc is not None:
+            skip |= secoc_signals(message)
         self.fields: tuple[Field, ...] = tuple(message_fields(message, frame_type, skip))
         self.pack: Callable[[Any], int] = make_pack(list(self.fields), frame_type)
         self.unpack: Callable[[int], Any] = make_unpack(list(self.fields), frame_type)
+
+    def _check_raw_layout(self, data_ids: tuple[int, ...] | None) -> None:
+        """A raw message is one unsigned 64-bit ``<Msg>_Pdu`` signal at 0, scale 1, no E2E."""
+        sigs = [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset) for s in self.message.signals]
+        if data_ids is not None or sigs != [(f"{self.name}_Pdu", 0, 64, False, 1, 0)]:
+            raise LayoutError(f"{self.name}: a raw message has one signal {self.name}_Pdu : 0|64@1+ (1,0), no E2E")
 
     def _check_e2e_layout(self) -> str:
         """Profile 2 fixes CRC = byte 0 and counter = low nibble of byte 1; returns the CRC name."""
@@ -126,15 +142,10 @@ class MessageSpec:
             raise LayoutError(f"{self.name}: E2E P02 needs <Msg>_CRC at 0|8 and a counter at 8|4")
         return crc.name
 
-    def _check_raw_layout(self, data_ids: tuple[int, ...] | None) -> None:
-        """A raw message is one unsigned 64-bit ``<Msg>_Pdu`` signal at 0, scale 1, no E2E."""
-        sigs = [(s.name, s.start, s.length, s.is_signed, s.scale, s.offset) for s in self.message.signals]
-        if data_ids is not None or sigs != [(f"{self.name}_Pdu", 0, 64, False, 1, 0)]:
-            raise LayoutError(f"{self.name}: a raw message has one signal {self.name}_Pdu : 0|64@1+ (1,0), no E2E")
-
     def encode(self, frame: Any) -> bytes:
-        """The 8-byte payload of ``frame`` (CRC applied for E2E messages; a raw message's
-        pdu as it is, 1 to 8 bytes)."""
+        """The payload of ``frame`` (CRC applied for E2E messages); a secured message's
+        freshness and authenticator are left 0 (:class:`Transmitter` fills them); a raw
+        message's pdu as it is, 1 to 8 bytes."""
         if self.raw:
             pdu = bytes(frame.pdu)
             if not 0 < len(pdu) <= self.length:
@@ -146,13 +157,13 @@ class MessageSpec:
             raise ValueError(f"{self.name}: {exc.args[0]!r} is not in its value table") from None
         if self.e2e is not None:
             w |= self.e2e.crc(w.to_bytes(8, "little"))
-        return w.to_bytes(8, "little")
+        return w.to_bytes(self.length, "little")
 
     def decode(self, data: bytes | bytearray) -> Any:
         """Stateless decode: DLC, CRC and ranges, no counter check (for loggers and tools)."""
+        if self.raw and 0 < len(data) < self.length:
+            return self.frame_type(bytes(data))
         if len(data) != self.length:
-            if self.raw and 0 < len(data) < self.length:
-                return self.frame_type(bytes(data))
             return Rejected(self.frame_id, Rejection.WRONG_DLC, self.name)
         if self.e2e is not None and not self.e2e.crc_ok(data):
             return Rejected(self.frame_id, Rejection.BAD_CRC, self.name)
@@ -204,9 +215,14 @@ class Codec:
             return Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
         return spec.decode(data)  # type: ignore[no-any-return]
 
-    def receiver(self, accept: Iterable[type] | None = None) -> Receiver:
-        """A stateful receiver for the frame types one node reads (default: all)."""
-        return Receiver(self, accept)
+    def receiver(self, accept: Iterable[type] | None = None, secoc: SecOC | None = None) -> Receiver:
+        """A stateful receiver for the frame types one node reads (default: all); with
+        ``secoc`` every secured message is verified (without: its trailer is ignored)."""
+        return Receiver(self, accept, secoc)
+
+    def transmitter(self, secoc: SecOC | None) -> Transmitter:
+        """The sending side: ``encode`` with the SecOC freshness and authenticator filled in."""
+        return Transmitter(self, secoc)
 
     def quantise(self, message_name: str, signal_name: str, value: float) -> float:
         """The value of a signal as a receiver decodes it after this codec encoded it."""
@@ -233,41 +249,59 @@ class Receiver:
     the DBC are rejected as UNKNOWN_ID. Pure: no I/O, no clock.
     """
 
-    __slots__ = ("_entries", "_ignored", "_checkers")
+    __slots__ = ("_entries", "_ignored", "_checkers", "_clock", "_auth")
 
-    def __init__(self, codec: Codec, accept: Iterable[type] | None = None) -> None:
+    def __init__(self, codec: Codec, accept: Iterable[type] | None = None, secoc: SecOC | None = None) -> None:
         wanted = set(codec._by_type) if accept is None else set(accept)
         unknown = wanted - set(codec._by_type)
         if unknown:
             raise KeyError(f"not a message of the contract: {sorted(t.__name__ for t in unknown)}")
         self._checkers: dict[type, P2Checker] = {}
-        # per identifier: (spec, checker or None); tuples keep the hot path to local loads
-        self._entries: dict[int, tuple[MessageSpec, P2Checker | None]] = {}
+        # per identifier: (spec, E2E checker, SecOC receiver); tuples keep the hot path to local loads
+        self._entries: dict[int, tuple[MessageSpec, P2Checker | None, SecOCRx | None]] = {}
+        self._clock = None if secoc is None else secoc.clock_us
+        self._auth: dict[type, SecOCRx] = {}
         for spec in codec.specs:
             if spec.frame_type not in wanted:
                 continue
             checker = None if spec.e2e is None else P2Checker(spec.e2e)
             if checker is not None:
                 self._checkers[spec.frame_type] = checker
-            self._entries[spec.frame_id] = (spec, checker)
+            auth = None if secoc is None or spec.secoc is None else secoc.rx(spec.secoc)
+            if auth is not None:
+                self._auth[spec.frame_type] = auth
+            self._entries[spec.frame_id] = (spec, checker, auth)
         self._ignored = frozenset(s.frame_id for s in codec.specs) - set(self._entries)
 
     def receive(
         self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False
     ) -> Frame | Rejected | None:
-        """Check and decode one received data frame. Never raises."""
+        """Check and decode one received data frame. Never raises.
+
+        Order: identifier, length, E2E CRC, SecOC (authenticator, then freshness), E2E
+        counter, ranges. A frame that fails the CRC or SecOC moves neither the counter
+        nor the freshness reference, so a forged frame cannot push out genuine ones.
+        """
         entry = self._entries.get(arbitration_id)
         if entry is None or is_extended_id:
             if not is_extended_id and arbitration_id in self._ignored:
                 return None
             return Rejected(arbitration_id, Rejection.UNKNOWN_ID, None)
-        spec, checker = entry
-        if len(data) != 8:
+        spec, checker, auth = entry
+        if len(data) != spec.length:
             if spec.raw and 0 < len(data) < 8:  # an ISO-TP frame without padding
                 return spec.frame_type(bytes(data))  # type: ignore[no-any-return]
             return Rejected(arbitration_id, Rejection.WRONG_DLC, spec.name)
+        if checker is not None and checker.profile.crc(data) != data[0]:
+            return Rejected(arbitration_id, Rejection.BAD_CRC, spec.name)
+        if auth is not None:
+            clock = self._clock
+            assert clock is not None
+            verdict = auth.check(data, clock())
+            if verdict is not _SECOC_OK:
+                return Rejected(arbitration_id, _REASON_OF_SECOC[verdict], spec.name)
         if checker is not None:
-            status = checker.check(data)
+            status, checker.reference = check_counter(checker.reference, data[1] & 0x0F)
             if status is not _E2E_OK and status is not _E2E_INITIAL:
                 return Rejected(arbitration_id, _REASON_OF_STATUS[status], spec.name)
         try:
@@ -281,6 +315,11 @@ class Receiver:
             return None
         return self.receive(msg.arbitration_id, msg.data, msg.is_extended_id)
 
+    def freshness(self, frame_type: type) -> int:
+        """The last accepted SecOC freshness of a message (its sender's send time in us), 0 if none."""
+        auth = self._auth.get(frame_type)
+        return 0 if auth is None or auth.reference is None else auth.reference
+
     def checker(self, frame_type: type) -> P2Checker:
         """The E2E state of one message (KeyError if it is not an accepted E2E message)."""
         return self._checkers[frame_type]
@@ -292,17 +331,32 @@ class Receiver:
                 checker.reset()
 
 
-def _pack_raw(frame: Any) -> int:
-    return int.from_bytes(frame.pdu, "little")
+class Transmitter:
+    """A node's sending side: :meth:`Codec.encode` plus, for secured messages, the SecOC
+    freshness and truncated authenticator (one :class:`dbc.secoc.SecOCTx` per data ID).
+    Without ``secoc`` the trailer stays 0: the unauthenticated baseline of the benchmark."""
 
+    __slots__ = ("codec", "_by_type", "_clock")
 
-def _unpack_raw(frame_type: type) -> Callable[[int], Any]:
-    """A raw message's 8 bytes back as its frame (``pdu``, byte 0 first)."""
+    def __init__(self, codec: Codec, secoc: SecOC | None) -> None:
+        self.codec = codec
+        self._clock = None if secoc is None else secoc.clock_us
+        self._by_type: dict[type, tuple[MessageSpec, SecOCTx | None]] = {
+            s.frame_type: (s, None if secoc is None or s.secoc is None else secoc.tx(s.secoc)) for s in codec.specs
+        }
 
-    def unpack(w: int) -> Any:
-        return frame_type(w.to_bytes(8, "little"))
-
-    return unpack
+    def encode(self, frame: Frame, now_us: int = 0) -> tuple[int, bytes]:
+        """(arbitration ID, payload) of a frame, authenticated if its message is secured;
+        ``now_us``: when it will be sent (its freshness), default the SecOC clock's now."""
+        spec, tx = self._by_type[type(frame)]
+        data = spec.encode(frame)
+        if tx is not None:
+            if not now_us:
+                clock = self._clock
+                assert clock is not None
+                now_us = clock()
+            data = tx.protect(data, now_us)
+        return spec.frame_id, data
 
 
 def _of_float(q: Callable[[Any], Any]) -> Callable[[Any], Any]:
@@ -336,10 +390,28 @@ def quantise(message_name: str, signal_name: str, value: float) -> float:
     return get_codec().quantise(message_name, signal_name, value)
 
 
+def _pack_raw(frame: Any) -> int:
+    return int.from_bytes(frame.pdu, "little")
+
+
+def _unpack_raw(frame_type: type) -> Callable[[int], Any]:
+    """A raw message's 8 bytes back as its frame (``pdu``, byte 0 first)."""
+
+    def unpack(w: int) -> Any:
+        return frame_type(w.to_bytes(8, "little"))
+
+    return unpack
+
+
 def to_message(arbitration_id: int, data: bytes | bytearray) -> can.Message:
-    """A python-can message for ``codec.encode(...)``: standard identifier, DLC 8."""
+    """A python-can message for ``codec.encode(...)``: standard identifier; longer than 8
+    bytes is a CAN FD frame with bit-rate switch (as the DBC declares those messages)."""
     import can  # only here: the codec itself does not depend on python-can
 
+    n = len(data)
+    if n > 8:
+        return can.Message(arbitration_id=arbitration_id, is_extended_id=False, dlc=n, data=data, is_fd=True,
+                           bitrate_switch=True)  # fmt: skip
     # Positional (timestamp, arbitration_id, is_extended_id, is_remote_frame, is_error_frame,
     # channel, dlc, data): a third cheaper than keywords, and this runs for every frame sent.
     return can.Message(0.0, arbitration_id, False, False, False, None, 8, data)

@@ -197,9 +197,12 @@ def ecu_on_bus(scenario: str = "paper-fig5") -> Iterator[tuple[str, EcuNode, can
 
 def test_udsoncan_client_multi_frame_responses_and_requests_and_nrcs() -> None:
     with ecu_on_bus() as (ch, node, feed):
-        for k in range(3):
+        for k in range(3):  # one period at a time: frames queued together get only the newest answered
             feed.send(dbc.message_of(ref_frame(k)))
             feed.send(dbc.message_of(ws_frame(k)))
+            deadline = time.monotonic() + 5.0
+            while node.handled <= k and time.monotonic() < deadline:
+                time.sleep(0.001)
         with connect("virtual", ch) as client:
             live = client.read_data_by_identifier(0x0110).service_data.values[0x0110]  # 10 bytes: FF + CF
             assert live["slip"] == pytest.approx(node.last_out.slip_est, abs=1e-4)

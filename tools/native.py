@@ -44,7 +44,8 @@ from typing import Any, TextIO
 # the in-process lockstep). Repo-relative paths; the build, the checks, the plain-Python
 # copy and the Makefile all follow this tuple.
 MODULES: tuple[str, ...] = (
-    "dbc/codec.py", "dbc/e2e.py", "dbc/rawcan.py", "dbc/sequence.py",
+    "dbc/bench_rules.py", "dbc/codec.py", "dbc/e2e.py", "dbc/intrusion.py", "dbc/rawcan.py", "dbc/secoc.py",
+    "dbc/sequence.py",
     "ecu/baselines.py", "ecu/bus_node.py", "ecu/controller.py", "ecu/core.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/model.py", "ecu/observer.py",
     "ecu/record.py", "ecu/robust_smc.py", "ecu/shell.py", "ecu/sliding_controller.py", "ecu/sliding_observer.py", "ecu/supervisor.py",
     "plant_emulator/actuator.py", "plant_emulator/bus_node.py", "plant_emulator/dynamics.py", "plant_emulator/plant.py",
