@@ -111,12 +111,12 @@ class MessageSpec:
         skip: frozenset[str] = frozenset()
         self.e2e: Profile2 | None = None
         self.secoc: SecOCLayout | None = None
+        self.fields: tuple[Field, ...] = ()
+        self.pack: Callable[[Any], int] = _pack_raw
+        self.unpack: Callable[[int], Any] = _unpack_raw(frame_type)
         self.raw: bool = get_type_hints(frame_type) == {"pdu": bytes}
         if self.raw:
             self._check_raw_layout(data_ids)
-            self.fields = ()
-            self.pack = _pack_raw
-            self.unpack = _unpack_raw(frame_type)
             return
         if data_ids is not None:
             self.e2e = Profile2(data_ids)
@@ -124,9 +124,9 @@ class MessageSpec:
         self.secoc = secoc_layout(message)
         if self.secoc is not None:
             skip |= secoc_signals(message)
-        self.fields: tuple[Field, ...] = tuple(message_fields(message, frame_type, skip))
-        self.pack: Callable[[Any], int] = make_pack(list(self.fields), frame_type)
-        self.unpack: Callable[[int], Any] = make_unpack(list(self.fields), frame_type)
+        self.fields = tuple(message_fields(message, frame_type, skip))
+        self.pack = make_pack(list(self.fields), frame_type)
+        self.unpack = make_unpack(list(self.fields), frame_type)
 
     def _check_raw_layout(self, data_ids: tuple[int, ...] | None) -> None:
         """A raw message is one unsigned 64-bit ``<Msg>_Pdu`` signal at 0, scale 1, no E2E."""

@@ -76,6 +76,9 @@ _NOTHING: Final = Reaction(NO_FRAMES, None)
 class EcuNode:
     """The ECU on the bus, sans I/O (see the module doc)."""
 
+    cfg: EcuConfig
+    supervisor: Supervisor
+
     def __init__(self, cfg: EcuConfig, *, exit_on_stop: bool = True, secoc: dbc.SecOC | None = None,
                  mode: dbc.BenchMode | None = None) -> None:  # fmt: skip
         self.cfg = cfg

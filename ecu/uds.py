@@ -323,6 +323,9 @@ SERVICES: Final[dict[int, Service]] = {
 class UdsServer:
     """The ECU's UDS server: ``handle(request, now_s)`` -> the response, or None."""
 
+    node: EcuNode
+    session: int
+
     def __init__(self, node: EcuNode) -> None:
         self.node = node
         self.session = DEFAULT
