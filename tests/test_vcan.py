@@ -66,12 +66,13 @@ BIN = Path(sys.executable).parent  # the venv's console scripts
 
 
 class LogFrame(NamedTuple):
-    """One data frame as candump -L, cangen -v or canplayer write it."""
+    """One data frame as candump -L, cangen -v or canplayer write it (CAN FD too)."""
 
     timestamp: float
     arbitration_id: int
     is_extended_id: bool
     data: bytes
+    fd: bool = False
 
     @property
     def key(self) -> tuple[int, bool, bytes]:
@@ -79,19 +80,22 @@ class LogFrame(NamedTuple):
         return self.arbitration_id, self.is_extended_id, self.data
 
     def cansend_arg(self) -> str:
-        """The frame in cansend's ``ID#DATA`` notation."""
+        """The frame in cansend's ``ID#DATA`` notation, ``ID##1DATA`` for CAN FD with bit-rate switch."""
         ident = f"{self.arbitration_id:08X}" if self.is_extended_id else f"{self.arbitration_id:03X}"
-        return f"{ident}#{self.data.hex().upper()}"
+        return f"{ident}##1{self.data.hex().upper()}" if self.fd else f"{ident}#{self.data.hex().upper()}"
 
 
-# "(1797181106.791813) vcan0 0B1#B0000000A8610000"; cangen -v: "  vcan0  0B1#B0.00.00.00"
-_CANDUMP_RE = re.compile(r"\((?P<ts>\d+\.\d+)\) (?P<iface>\S+) (?P<id>[0-9A-F]{3}|[0-9A-F]{8})#(?P<data>[0-9A-F]*)")
+# "(1797181106.791813) vcan0 0B1#B0000000A8610000", CAN FD "... 0B0##1<32 hex digits>";
+# cangen -v: "  vcan0  0B1#B0.00.00.00"
+_CANDUMP_RE = re.compile(r"\((?P<ts>\d+\.\d+)\) (?P<iface>\S+) (?P<id>[0-9A-F]{3}|[0-9A-F]{8})"
+                         r"(?:#|##(?P<fdflags>[0-9A-F]))(?P<data>[0-9A-F]*)")
 _CANGEN_RE = re.compile(r"\s*(?P<iface>\S+)\s+(?P<id>[0-9A-F]{3}|[0-9A-F]{8})#(?P<data>[0-9A-F.]*)")
 
 
 def _frame(match: re.Match[str], timestamp: float) -> LogFrame:
     ident = match["id"]
-    return LogFrame(timestamp, int(ident, 16), len(ident) == 8, bytes.fromhex(match["data"].replace(".", "")))
+    fd = match.groupdict().get("fdflags") is not None
+    return LogFrame(timestamp, int(ident, 16), len(ident) == 8, bytes.fromhex(match["data"].replace(".", "")), fd)
 
 
 def parse_candump(text: str) -> list[LogFrame]:
@@ -122,8 +126,9 @@ def cansend(*frames: LogFrame) -> None:
 
 
 def frame(arbitration_id: int, data: bytes) -> LogFrame:
-    """A standard data frame to send."""
-    return LogFrame(0.0, arbitration_id, False, bytes(data))
+    """A standard data frame to send: CAN FD where the DBC says the message is, or it is longer than 8 bytes."""
+    spec = CODEC._by_id.get(arbitration_id)
+    return LogFrame(0.0, arbitration_id, False, bytes(data), spec.is_fd if spec is not None else len(data) > 8)
 
 
 def encoded(f: dbc.Frame) -> LogFrame:
@@ -380,7 +385,8 @@ def forged_for_ecu(first_seq: int) -> list[LogFrame]:
     """WheelSpeed frames the ECU must reject: seqs the plant never sends, with a bad CRC; random
     payloads with a bad CRC; a good one cut to 7 bytes."""
     good = [encoded(dbc.WheelSpeed(i & 0xF, dbc.SensorStatus.OK, first_seq + i, 40.0, 500.0)) for i in range(8)]
-    rnd = [bad_crc(frame(0x0B0, good_crc(0x0B0, os.urandom(8)))) for _ in range(8)]
+    ws_id = dbc.frame_id(dbc.WheelSpeed)
+    rnd = [bad_crc(frame(ws_id, good_crc(ws_id, os.urandom(CODEC.spec(ws_id).length)))) for _ in range(8)]
     return [*map(bad_crc, good), *rnd, good[0]._replace(data=good[0].data[:7])]
 
 
@@ -388,7 +394,8 @@ def forged_for_plant() -> list[LogFrame]:
     """BrakeCmd frames the plant must reject: full torque for the periods it is in, bad CRC;
     random payloads with a bad CRC; one of 4 bytes."""
     full = [encoded(dbc.BrakeCmd(i & 0xF, dbc.EcuMode.ABS_ACTIVE, i, 6000.0, dbc.FaultFlag.NONE)) for i in range(2, 10)]
-    rnd = [bad_crc(frame(0x0A0, good_crc(0x0A0, os.urandom(8)))) for _ in range(8)]
+    cmd_id = dbc.frame_id(dbc.BrakeCmd)
+    rnd = [bad_crc(frame(cmd_id, good_crc(cmd_id, os.urandom(CODEC.spec(cmd_id).length)))) for _ in range(8)]
     return [*map(bad_crc, full), *rnd, full[0]._replace(data=full[0].data[:4])]
 
 
@@ -416,7 +423,6 @@ def noisy(scenario: Path, tmp_path_factory: pytest.TempPathFactory) -> NoisyRun:
 def noisy_run(scenario: Path, d: Path) -> NoisyRun:
     """One run of ``noisy`` in folder ``d``."""
     bus = ["--scenario", str(scenario), "--interface", "socketcan", "--channel", CHANNEL, "--key-file", str(KEY_FILE)]
-    start, stop = bench_control(dbc.BenchCommand.START, 1), bench_control(dbc.BenchCommand.STOP, 2)
     before, during = forged_for_ecu(FAKE_SEQ), [*forged_for_plant(), *forged_for_ecu(FAKE_SEQ + 100)]
     cangen = ["cangen", CHANNEL, "-g", "1", "-I", "r", "-L", "r", "-D", "r", "-n", str(CANGEN_FRAMES), "-v"]
     with Candump(d / "candump.log") as dump:
@@ -429,6 +435,7 @@ def noisy_run(scenario: Path, d: Path) -> NoisyRun:
             ecu.wait_ready()
             plant.wait_ready()
             cansend(*before)  # before START: the ECU's first EcuDiag counts them on any machine
+            start = bench_control(dbc.BenchCommand.START, 1)  # made now: its freshness is the send time
             cansend(start)
             _wait_for_wheel_speed(dump, plant)
             # The ECU paused, the plant waits in its loop for a BrakeCmd (lockstep): it reads all
@@ -442,6 +449,7 @@ def noisy_run(scenario: Path, d: Path) -> NoisyRun:
             nodes.append(gen)
             cangen_status = gen.wait()
             plant_status = plant.wait()
+            stop = bench_control(dbc.BenchCommand.STOP, 2)  # made now: its SecOC freshness is the send time
             cansend(stop)  # after all the noise: the ECU has counted every frame
             ecu_status = ecu.wait()
     random = parse_cangen(gen.text())
@@ -487,7 +495,8 @@ def test_candump_capture_reads_and_decodes_with_the_dbc(bench: BenchRun) -> None
     # every frame is a DBC message, decoded by cantools (strict) and by our codec alike
     frames = bench.frames
     db = cantools.database.load_file(str(dbc.DBC_PATH), strict=True)
-    assert {f.arbitration_id for f in frames} == {m.frame_id for m in db.messages}  # all seven, nothing else
+    uds = {dbc.frame_id(dbc.UdsRequest), dbc.frame_id(dbc.UdsResponse)}  # no tester in this run
+    assert {f.arbitration_id for f in frames} == {m.frame_id for m in db.messages} - uds  # all seven, nothing else
     assert not any(f.is_extended_id or len(f.data) != 8 for f in frames)
     ours = decode_all(frames)
     assert not [d for d in ours if isinstance(d, dbc.Rejected)]  # every CRC good, every value in range
