@@ -218,7 +218,7 @@ def test_in_the_loop_with_sensor_noise_tracks_and_stops(surface: str, limit_m: f
     from tools.sim.offline import bus_quantiser, simulate
 
     doc = load(surface).with_values("observer", feedback="sliding", mu_p_model=0.7)
-    doc = doc.with_values("sensor", noise_std="0.1 rad/s")
+    doc = doc.with_values("sensor", noise_std="0.1 rad/s").with_values("controller", kind="paper")  # the report's
     r = simulate(doc, quantiser=bus_quantiser())
     c = r.columns
     active = (c["mode"] == 1) & (c["v_mps"] > 1.0)

@@ -10,6 +10,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import can
 import pytest
@@ -55,12 +56,10 @@ def ask(e: Ecu, req: bytes, now_s: float = 0.0) -> bytes | None:
 
 
 def test_every_fault_kind_of_the_ecu_has_a_distinct_dtc() -> None:
-    import inspect
-
-    from ecu import supervisor
+    import ecu
 
     kinds = {r.name for r in dbc.Rejection}
-    kinds |= set(__import__("re").findall(r'"([A-Z_]+)"', inspect.getsource(supervisor)))
+    kinds |= set(__import__("re").findall(r'"([A-Z_]+)"', (Path(ecu.__file__).parent / "supervisor.py").read_text()))  # the source: a compiled module has none
     assert kinds <= {d.fault for d in uds.DTCS}
     assert len({d.number for d in uds.DTCS}) == len(uds.DTCS) == len({d.fault for d in uds.DTCS})
     assert uds.DTC_BY_NUMBER[0xD01087].code == "U1010-87" and uds.DTC_BY_NUMBER[0x502064].code == "C1020-64"

@@ -125,6 +125,13 @@ def cansend(*frames: LogFrame) -> None:
         subprocess.run(["cansend", CHANNEL, f.cansend_arg()], check=True, capture_output=True, timeout=60)
 
 
+def canplay(frames: Sequence[LogFrame], log: Path) -> None:
+    """Put the frames on vcan0 in order with one canplayer process (``-t``: at once, 1 ms
+    apart): a burst that takes milliseconds, where a cansend each takes seconds in the guest."""
+    log.write_text("".join(f"(0.000000) {CHANNEL} {f.cansend_arg()}\n" for f in frames))
+    subprocess.run(["canplayer", "-t", "-I", str(log)], check=True, capture_output=True, timeout=60)
+
+
 def frame(arbitration_id: int, data: bytes) -> LogFrame:
     """A standard data frame to send: CAN FD where the DBC says the message is, or it is longer than 8 bytes."""
     spec = CODEC._by_id.get(arbitration_id)
@@ -440,9 +447,11 @@ def noisy_run(scenario: Path, d: Path) -> NoisyRun:
             _wait_for_wheel_speed(dump, plant)
             # The ECU paused, the plant waits in its loop for a BrakeCmd (lockstep): it reads all
             # of these, however fast the machine. cangen comes after: a fast run may end first.
+            # A short pause: a BrakeCmd the ECU stamped just before it stopped must still be fresh
+            # (SecOC: within 1 s) when it goes out after SIGCONT.
             ecu.proc.send_signal(signal.SIGSTOP)
             try:
-                cansend(*during)
+                canplay(during, d / "during.log")
             finally:
                 ecu.proc.send_signal(signal.SIGCONT)
             gen = Node.start("cangen", cangen, d / "cangen.txt")
@@ -497,7 +506,8 @@ def test_candump_capture_reads_and_decodes_with_the_dbc(bench: BenchRun) -> None
     db = cantools.database.load_file(str(dbc.DBC_PATH), strict=True)
     uds = {dbc.frame_id(dbc.UdsRequest), dbc.frame_id(dbc.UdsResponse)}  # no tester in this run
     assert {f.arbitration_id for f in frames} == {m.frame_id for m in db.messages} - uds  # all seven, nothing else
-    assert not any(f.is_extended_id or len(f.data) != 8 for f in frames)
+    assert not any(f.is_extended_id or len(f.data) != CODEC.spec(f.arbitration_id).length
+                   or f.fd != CODEC.spec(f.arbitration_id).is_fd for f in frames)  # fmt: skip
     ours = decode_all(frames)
     assert not [d for d in ours if isinstance(d, dbc.Rejected)]  # every CRC good, every value in range
     for f, d in zip(frames, ours):

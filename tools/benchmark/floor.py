@@ -21,7 +21,8 @@ import struct
 import sys
 from typing import Any
 
-CAN_FRAME = struct.Struct("=IB3x8s")  # struct can_frame: id, dlc, pad, data
+# struct canfd_frame: id, len, flags, 2 reserved, data[64]; a classic struct can_frame is its first 16 bytes
+CANFD_FRAME = struct.Struct("=IBB2x64s")
 
 
 def serve_raw(channel: str, request_id: int, answer_id: int) -> None:
@@ -29,13 +30,14 @@ def serve_raw(channel: str, request_id: int, answer_id: int) -> None:
     import socket
 
     s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FD_FRAMES, 1)  # the control frames are CAN FD
     s.bind((channel,))
     print(f"floor: ready on {channel} (raw AF_CAN socket)", flush=True)
-    recv, send, unpack, pack = s.recv, s.send, CAN_FRAME.unpack, CAN_FRAME.pack
+    recv, send = s.recv, s.send
     while True:
-        can_id, dlc, data = unpack(recv(CAN_FRAME.size))
-        if can_id == request_id:
-            send(pack(answer_id, dlc, data))
+        buf = recv(CANFD_FRAME.size)
+        if struct.unpack_from("=I", buf)[0] == request_id:  # the same bytes back (can_frame or canfd_frame)
+            send(struct.pack("=I", answer_id) + buf[4:])
 
 
 def serve_remote(channel: str, request_id: int, answer_id: int) -> None:

@@ -58,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _robustness(out: Path, q) -> None:
     """Each observer on each surface with the model's peak fixed at 0.7, without and with
-    sensor noise (0.1 rad/s): RMS vehicle-speed error while ABS is active, stop distance."""
+    sensor noise (0.1 rad/s): RMS vehicle-speed error while ABS is active, stop distance.
+    The controller is the paper's (fixed target -0.12), as in the paper's Figs. 7 and 8: the
+    table compares the observers, not the controllers."""
     import numpy as np
 
     from tools.sim.offline import simulate
@@ -70,7 +72,7 @@ def _robustness(out: Path, q) -> None:
             cells = []
             for name in SURFACES:
                 doc = load(name).with_values("observer", feedback=feedback, mu_p_model=0.7)
-                doc = doc.with_values("sensor", noise_std=f"{noise} rad/s")
+                doc = doc.with_values("sensor", noise_std=f"{noise} rad/s").with_values("controller", kind="paper")
                 r = simulate(doc, quantiser=q)
                 c = r.columns
                 m = (c["mode"] == 1) & (c["v_mps"] > 1.0)
