@@ -16,7 +16,7 @@ from scenarios.reader import ScenarioError
 from tools import native
 from tools.errors import BenchError
 
-COMMANDS = ("sim", "report", "run", "decode", "plot", "latency", "bench", "soak", "observability", "vcan")
+COMMANDS = ("sim", "report", "run", "decode", "plot", "latency", "bench", "soak", "observability", "vcan", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,162 @@
+"""Running a sweep's runs: one run, a batch of runs, and the executors that spread batches.
+
+A run is the offline core loop (``tools.sim.offline.simulate``, with the bus's scaling)
+or the two bus nodes in lockstep in one process (``tools.sim.lockstep.run_lockstep``).
+Anything a run raises becomes its error row; a batch lost whole (a worker that died, a
+task Dask gave up on after its retries) becomes error rows for its runs. The executors
+are the field's: ``concurrent.futures.ProcessPoolExecutor`` on local cores, or a Dask
+distributed ``Client`` (an existing scheduler, or a ``LocalCluster``) with its own
+scheduling and retries.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any, Callable, Iterator
+
+from scenarios.reader import Document
+from tools.errors import BenchError
+from tools.sweep.metrics import METRICS, RunInfo, evaluate
+from tools.sweep.runs import Run, batches
+from tools.sweep.spec import si_value
+
+Row = dict[str, Any]
+EXECUTORS = ("processes", "dask")
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _row(run: Run, status: str, error: str, metrics: tuple[str, ...], values: dict[str, float] | None) -> Row:
+    row: Row = {"run_id": run.run_id, "status": status, "error": error, "controller": run.controller,
+                "grid_point": run.grid_point, "draw": run.draw, "noise_seed": run.noise_seed}  # fmt: skip
+    for key, value in run.values:
+        row[key] = si_value(value)
+    for m in metrics:
+        row[m] = float("nan") if values is None else values[m]
+    return row
+
+
+def simulate_run(doc: Document, mode: str, seed: int) -> tuple[dict[str, Any], RunInfo]:
+    """One run of the scenario: its trace and what the metrics need of its configuration."""
+    if mode == "lockstep":
+        from ecu.config import ecu_config
+        from plant_emulator.config import plant_config
+        from tools.sim.lockstep import run_lockstep
+
+        pcfg, ecfg = plant_config(doc), ecu_config(doc)
+        res = run_lockstep(doc, seed=seed)
+        cols, stopped = res.trace(), res.plant.stopped
+    else:
+        from tools.sim.offline import bus_quantiser, simulate
+
+        off = simulate(doc, quantiser=bus_quantiser(), seed=seed)
+        pcfg, ecfg, cols, stopped = off.plant_cfg, off.ecu_cfg, off.columns, off.stopped
+    ctrl = getattr(ecfg.core.controller, "p", None)
+    info = RunInfo(stopped=stopped, period_s=pcfg.period_s, mu_p=pcfg.road.mu_peak, g=pcfg.vehicle.g,
+                   drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v,
+                   T_max=min(getattr(ctrl, "T_max", pcfg.actuator.T_max), pcfg.actuator.T_max),
+                   phi=getattr(ctrl, "phi", 0.02))  # fmt: skip
+    return cols, info
+
+
+def run_one(run: Run, base: Document, metrics: tuple[str, ...], mode: str) -> Row:
+    """One run's row: status ok with its metrics, or error with the exception in one line."""
+    try:
+        cols, info = simulate_run(run.document(base), mode, run.noise_seed)
+        return _row(run, "ok", "", metrics, evaluate(metrics, cols, info))
+    except Exception as exc:  # any failure of one run is that run's row, never the sweep's end
+        return _row(run, "error", _one_line(exc), metrics, None)
+
+
+def run_batch(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str) -> list[Row]:
+    """A batch's rows (one task of an executor: the per-task cost is shared by its runs)."""
+    return [run_one(r, base, metrics, mode) for r in runs]
+
+
+def lost_rows(runs: list[Run], metrics: tuple[str, ...], exc: BaseException) -> list[Row]:
+    """Error rows for a batch the executor could not run."""
+    return [_row(r, "error", f"executor: {_one_line(exc)}", metrics, None) for r in runs]
+
+
+def default_workers() -> int:
+    """All the cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def run_processes(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str,
+                  workers: int) -> Iterator[list[Row]]:  # fmt: skip
+    """Rows of each batch as it completes, on a pool of ``workers`` local processes."""
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_batch, b, base, metrics, mode): b for b in batches(runs, workers)}
+        for f in as_completed(futures):
+            try:
+                yield f.result()
+            except Exception as exc:  # a worker died (BrokenProcessPool) or the batch could not be sent
+                yield lost_rows(futures[f], metrics, exc)
+
+
+def local_cluster(workers: int) -> Any:
+    """A Dask LocalCluster of ``workers`` single-threaded processes, on loopback only, no dashboard."""
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address=None, silence_logs=40)  # fmt: skip
+
+
+def run_dask(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str, workers: int,
+             scheduler: str | None, retries: int, on_client: Callable[[Any], None] | None = None) -> Iterator[list[Row]]:  # fmt: skip
+    """Rows of each batch as it completes, on the Dask cluster at ``scheduler`` (its workers
+    must have abs-bench installed) or on a LocalCluster of ``workers`` processes."""
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError as exc:
+        raise BenchError(f"--executor dask needs dask[distributed]: {exc}") from None
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise BenchError(f"--scheduler {scheduler}: cannot connect: {_one_line(exc)}") from None
+    else:
+        cluster = local_cluster(workers)
+        client = Client(cluster)
+    try:
+        if on_client is not None:
+            on_client(client)
+        n = workers if not scheduler else max(1, sum(client.nthreads().values()))
+        parts = batches(runs, n)
+        base_f = client.scatter(base, broadcast=True)
+        futures = client.map(run_batch, parts, base=base_f, metrics=metrics, mode=mode, retries=retries, pure=False)
+        lookup = {f.key: b for f, b in zip(futures, parts)}
+        for f in dask_completed(futures):
+            try:
+                yield f.result()
+            except Exception as exc:  # Dask gave up on the task after its retries
+                yield lost_rows(lookup[f.key], metrics, exc)
+            f.release()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def execute(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str, *, executor: str = "processes",
+            workers: int | None = None, scheduler: str | None = None, retries: int = 2,
+            on_client: Callable[[Any], None] | None = None) -> Iterator[list[Row]]:  # fmt: skip
+    """Rows of the runs, batch by batch as they complete, in no set order (sort by run_id)."""
+    for m in metrics:
+        if m not in METRICS:
+            raise BenchError(f"unknown metric {m!r}")
+    if not runs:
+        return iter(())
+    workers = workers or default_workers()
+    if executor == "dask":
+        return run_dask(runs, base, metrics, mode, workers, scheduler, retries, on_client)
+    if executor != "processes":
+        raise BenchError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    return run_processes(runs, base, metrics, mode, workers)
