@@ -1,0 +1,211 @@
+"""abs-bench sweep: the spec, the runs, the executors, results.parquet, resume, error rows."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from tools.cli import main
+from tools.cli.sweep import envelope_path
+from tools.sweep import execute as ex
+from tools.sweep.metrics import METRICS, RunInfo, max_lock_s_above_15kmh, slip_rms
+from tools.sweep.results import RESULTS
+from tools.sweep.runs import expand
+from tools.sweep.spec import SpecError, load_spec
+
+# Short stops (0.3 s of a 25 m/s stop): a run costs tens of milliseconds.
+SMALL = """
+base = "dry"
+controllers = ["smc"]
+maps = ["vehicle.M_v,actuator.tau,slip_rms"]
+
+[set]
+"run.end_time" = "0.3 s"
+"observer.feedback" = "sliding"
+
+[grid]
+"vehicle.M_v" = ["1200 kg", "1950 kg"]
+"actuator.tau" = ["0 ms", "10 ms"]
+
+[monte_carlo]
+runs = 2
+seed = 7
+"sensor.noise_std" = { uniform = ["0 rad/s", "0.5 rad/s"] }
+surface = { choice = [
+    { label = "wet", "tyre.surface" = "wet" },
+    { label = "paper", tyre = { model = "paper", lambda_p = 0.1 }, "road.mu_peak" = 0.8 },
+] }
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def sweep(*args: str | Path) -> int:
+    return main(["sweep", *map(str, args)])
+
+
+def test_spec_expands_deterministically(tmp_path):
+    spec = load_spec(write(tmp_path, SMALL))
+    assert spec.total_runs == 8 and spec.keys == ("vehicle.M_v", "actuator.tau", "sensor.noise_std", "surface")
+    a, b = expand(spec), expand(load_spec(write(tmp_path, SMALL)))
+    assert a == b and [r.run_id for r in a] == list(range(8))
+    # Draw i is the same car and noise at every grid point (paired comparisons).
+    assert all(r.values[2:] == a[1].values[2:] for r in a if r.draw == 1)
+    assert a[0].values[2:] != a[1].values[2:]
+    assert len({r.noise_seed for r in a}) == 2
+
+
+def test_process_pool_and_local_cluster_give_identical_rows(tmp_path):
+    spec = write(tmp_path, SMALL)
+    assert sweep(spec, "--out", tmp_path / "pool", "--workers", "2") == 0
+    assert sweep(spec, "--out", tmp_path / "dask", "--executor", "dask", "--workers", "2") == 0
+    pool = pd.read_parquet(tmp_path / "pool" / RESULTS)
+    dask = pd.read_parquet(tmp_path / "dask" / RESULTS)
+    assert len(pool) == 8 and (pool["status"] == "ok").all()
+    assert pool["slip_rms"].notna().all()
+    pd.testing.assert_frame_equal(pool, dask)
+    assert (tmp_path / "pool" / "map_vehicle.M_v__actuator.tau__slip_rms.png").stat().st_size > 0
+
+
+def test_resume_runs_nothing_the_second_time(tmp_path, monkeypatch, capsys):
+    spec = write(tmp_path, SMALL)
+    out = tmp_path / "out"
+    assert sweep(spec, "--out", out, "--workers", "1") == 0
+    first = pd.read_parquet(out / RESULTS)
+    ran: list[int] = []
+    real = ex.execute
+
+    def counting(runs, *a, **k):  # type: ignore[no-untyped-def]
+        ran.append(len(runs))
+        return real(runs, *a, **k)
+
+    monkeypatch.setattr(ex, "execute", counting)
+    assert sweep(spec, "--out", out, "--resume") == 0
+    assert ran == [0] and "0 to run" in capsys.readouterr().out
+    pd.testing.assert_frame_equal(first, pd.read_parquet(out / RESULTS))
+    # A file that lost three rows gets exactly those three back, the same.
+    pq.write_table(pq.read_table(out / RESULTS).slice(0, 5), out / RESULTS)
+    assert sweep(spec, "--out", out, "--resume", "--workers", "1") == 0
+    assert ran == [0, 3]
+    pd.testing.assert_frame_equal(first, pd.read_parquet(out / RESULTS))
+
+
+def test_results_are_never_overwritten_or_mixed(tmp_path, capsys):
+    spec = write(tmp_path, SMALL)
+    out = tmp_path / "out"
+    assert sweep(spec, "--out", out, "--workers", "1", "--runs", "1") == 0
+    capsys.readouterr()
+    assert sweep(spec, "--out", out) == 2  # exists, no --resume
+    assert sweep(spec, "--out", out, "--resume") == 2  # another spec (--runs counts in the hash)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "--resume" in err[0] and "another spec" in err[1]
+
+
+def test_a_run_that_raises_is_an_error_row(tmp_path):
+    # A normal law's tail gives negative lags: the reader refuses those runs, the rest run.
+    text = SMALL.replace('"actuator.tau" = ["0 ms", "10 ms"]', "").replace(
+        "runs = 2", 'runs = 6\n"actuator.tau" = { normal = ["1 ms", "5 ms"] }')
+    out = tmp_path / "out"
+    assert sweep(write(tmp_path, text.replace("maps = [\"vehicle.M_v,actuator.tau,slip_rms\"]", "")), "--out", out, "--workers", "2") == 0
+    df = pd.read_parquet(out / RESULTS)
+    negative = df["actuator.tau"] < 0
+    assert negative.any() and (~negative).any()
+    assert (df.loc[negative, "status"] == "error").all() and (df.loc[~negative, "status"] == "ok").all()
+    assert df.loc[negative, "error"].str.contains(r"\[actuator\] tau: must be >= 0").all()
+    assert df.loc[negative, "slip_rms"].isna().all() and (df.loc[~negative, "error"] == "").all()
+
+
+def test_an_exception_inside_a_run_is_its_row_only(tmp_path, monkeypatch):
+    spec = load_spec(write(tmp_path, SMALL))
+    runs = expand(spec)[:3]
+    real = ex.simulate_run
+
+    def flaky(doc, mode, seed):  # type: ignore[no-untyped-def]
+        if seed == runs[1].noise_seed:
+            raise RuntimeError("solver\nblew up")
+        return real(doc, mode, seed)
+
+    monkeypatch.setattr(ex, "simulate_run", flaky)
+    rows = ex.run_batch(runs, spec.base, spec.metrics, spec.mode)
+    assert [r["status"] for r in rows] == ["ok", "error", "ok"]
+    assert rows[1]["error"] == "RuntimeError: solver blew up" and math.isnan(rows[1]["stop_ratio"])
+
+
+@pytest.mark.parametrize("edit, named", [
+    (('"vehicle.M_v" = ["1200 kg"', '"vehicle.M_x" = ["1200 kg"'), "[grid] vehicle.M_x"),
+    (('"vehicle.M_v" = ["1200 kg"', '"vehicle.M_v" = ["1200 kgs"'), "[grid] vehicle.M_v"),
+    (("[set]", "colour = 3\n[set]"), "colour: unknown key"),
+    (('{ uniform = ["0 rad/s", "0.5 rad/s"] }', '{ uniform = ["0 rad/s", "0.5 m/s"] }'), "[monte_carlo] sensor.noise_std"),
+    (('{ uniform = ["0 rad/s", "0.5 rad/s"] }', '{ gauss = [0, 1] }'), "[monte_carlo] sensor.noise_std"),
+    (('{ label = "wet", ', '{ '), "needs a label"),
+    (('controllers = ["smc"]', 'controllers = ["smcc"]'), "controllers: 'smcc'"),
+    (('"vehicle.M_v,actuator.tau,slip_rms"', '"vehicle.M_v,tyre.surface,slip_rms"'), "not a varied key"),
+])  # fmt: skip
+def test_a_bad_spec_is_one_line(tmp_path, capsys, edit, named):
+    spec = write(tmp_path, SMALL.replace(*edit))
+    assert sweep(spec, "--out", tmp_path / "out") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("abs-bench sweep: error: ") and named in err
+    assert str(spec) in err and not (tmp_path / "out").exists()
+
+
+def test_parquet_reads_back_with_pyarrow_and_pandas(tmp_path):
+    out = tmp_path / "out"
+    assert sweep(write(tmp_path, SMALL), "--out", out, "--runs", "1") == 0
+    table = pq.read_table(out / RESULTS)
+    spec = load_spec(write(tmp_path, SMALL), runs=1)
+    assert table.column_names[:3] == ["run_id", "status", "error"] and table.column_names[-1] == "spec_hash"
+    assert set(spec.keys) | set(METRICS) <= set(table.column_names)
+    assert table.schema.field("vehicle.M_v").metadata[b"unit"] == b"kg"
+    assert table.schema.field("actuator.tau").metadata[b"unit"] == b"s"
+    assert sorted(table.column("vehicle.M_v").to_pylist()) == [1200.0, 1200.0, 1950.0, 1950.0]
+    assert table.column("actuator.tau").to_pylist() == [0.0, 0.01, 0.0, 0.01]  # SI: 10 ms is 0.01 s
+    df = pd.read_parquet(out / RESULTS)
+    assert len(df) == 4 and df["run_id"].tolist() == [0, 1, 2, 3] and set(df["spec_hash"]) == {spec.hash}
+    assert df["stop_ratio"].dtype == np.float64 and df["status"].tolist() == ["ok"] * 4
+    assert (out / "summary.md").read_text().startswith("| controller |")
+
+
+def test_lockstep_mode_gives_the_offline_rows(tmp_path):
+    spec = load_spec(write(tmp_path, SMALL), runs=1)
+    run = expand(spec)[3]
+    offline = ex.run_one(run, spec.base, spec.metrics, "offline")
+    lockstep = ex.run_one(run, spec.base, spec.metrics, "lockstep")
+    assert offline["status"] == lockstep["status"] == "ok"
+    for m in ("stopped", "slip_rms", "max_lock_s_above_15kmh"):
+        assert offline[m] == pytest.approx(lockstep[m], rel=1e-9, abs=1e-12)
+
+
+def test_the_envelope_spec_loads_and_expands():
+    spec = load_spec(envelope_path(), runs=3)
+    assert load_spec(envelope_path()).total_runs == 2000 * len(spec.controllers)
+    runs = expand(spec)
+    assert len(runs) == 3 * len(spec.controllers)
+    assert {"vehicle.M_v", "actuator.tau", "run.period", "sensor.noise_std", "surface", "jump"} <= set(spec.keys)
+    assert len(spec.maps) == 2
+
+
+def info(period_s: float = 0.01) -> RunInfo:
+    return RunInfo(stopped=True, period_s=period_s, mu_p=0.8, g=9.81, drag_per_mass=0.0, T_max=2500.0, phi=0.02)
+
+
+def test_lock_time_counts_the_longest_lock_above_15_kmh():
+    v = np.array([20, 20, 20, 20, 20, 3, 3, 3, 3], dtype=float)
+    slip = np.array([-1, -1, -0.1, -1, -0.96, -1, -1, -1, -1], dtype=float)
+    assert max_lock_s_above_15kmh({"v_mps": v, "slip": slip}, info()) == pytest.approx(0.02)
+    assert max_lock_s_above_15kmh({"v_mps": v, "slip": slip * 0.5}, info()) == 0.0
+
+
+def test_slip_rms_is_over_the_active_periods():
+    cols = {"slip": np.array([-0.1, -0.3, -1.0]), "slip_target": np.full(3, -0.2), "mode": np.array([1, 1, 0])}
+    assert slip_rms(cols, info()) == pytest.approx(0.1)
+    assert math.isnan(slip_rms({**cols, "mode": np.zeros(3)}, info()))
