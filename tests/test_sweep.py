@@ -209,3 +209,58 @@ def test_slip_rms_is_over_the_active_periods():
     cols = {"slip": np.array([-0.1, -0.3, -1.0]), "slip_target": np.full(3, -0.2), "mode": np.array([1, 1, 0])}
     assert slip_rms(cols, info()) == pytest.approx(0.1)
     assert math.isnan(slip_rms({**cols, "mode": np.zeros(3)}, info()))
+
+
+def synthetic_table():  # type: ignore[no-untyped-def]
+    import pyarrow as pa
+
+    return pa.table({
+        "controller": ["smc", "smc", "smc", "off", "off"],
+        "status": ["ok", "ok", "error", "ok", "ok"],
+        "vehicle.M_v": [1200.0, 1950.0, 1950.0, 1200.0, 1950.0],
+        "surface": ["wet", "wet", "ice", "ice", "wet"],
+        "stopped": [1.0, 0.0, math.nan, 1.0, 1.0],
+        "stop_ratio": [1.1, math.nan, math.nan, 1.5, 1.3],
+        "max_lock_s_above_15kmh": [0.0, 0.2, math.nan, 3.0, 2.0],
+        "epsilon": [math.nan] * 5,
+    })  # fmt: skip
+
+
+def test_summary_per_controller_is_over_its_ok_rows():
+    from tools.sweep.maps import format_summary, summary
+
+    rows = {r["controller"]: r for r in summary(synthetic_table())}
+    assert rows["smc"]["runs"] == 3 and rows["smc"]["errors"] == 1 and rows["smc"]["stopped"] == 0.5
+    assert rows["smc"]["stop_ratio_worst"] == 1.1 and rows["off"]["stop_ratio_median"] == pytest.approx(1.4)
+    assert rows["off"]["lock_worst_s"] == 3.0 and math.isnan(rows["off"]["epsilon_worst"])
+    assert "| off | 2 | 0 | 1.000 | 1.500 | 1.400 | n/a | 3.000 |" in format_summary(list(rows.values()))
+
+
+def test_heat_map_cells_hold_the_worst_run_and_count_the_missing(tmp_path):
+    from tools.sweep.maps import cells, heat_map
+    from tools.sweep.spec import MapSpec
+
+    m = MapSpec("vehicle.M_v", "surface", "stop_ratio")
+    grid, missing, xl, yl = cells(synthetic_table(), m, "smc")
+    assert xl == ["1200", "1950"] and yl == ["ice", "wet"]
+    assert grid[1, 0] == 1.1 and np.isnan(grid[1, 1]) and missing[1, 1] == 1 and missing.sum() == 1
+    assert heat_map(synthetic_table(), m, tmp_path / "m.png").stat().st_size > 0
+
+
+def test_an_existing_dask_scheduler_runs_the_sweep(tmp_path):
+    from distributed import LocalCluster
+
+    spec = write(tmp_path, SMALL)
+    assert sweep(spec, "--out", tmp_path / "pool", "--workers", "1", "--runs", "1") == 0
+    with LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cluster:
+        assert sweep(spec, "--out", tmp_path / "dask", "--executor", "dask", "--scheduler",
+                     cluster.scheduler_address, "--runs", "1") == 0  # fmt: skip
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "pool" / RESULTS), pd.read_parquet(tmp_path / "dask" / RESULTS))
+
+
+def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(ex, "CONNECT_TIMEOUT_S", 1.0)
+    assert sweep(write(tmp_path, SMALL), "--out", tmp_path / "o", "--executor", "dask",
+                 "--scheduler", "tcp://127.0.0.1:9", "--runs", "1") == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot connect" in err

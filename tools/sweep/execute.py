@@ -11,6 +11,8 @@ scheduling and retries.
 
 from __future__ import annotations
 
+import multiprocessing
+import multiprocessing.context
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Iterator
@@ -23,6 +25,7 @@ from tools.sweep.spec import si_value
 
 Row = dict[str, Any]
 EXECUTORS = ("processes", "dask")
+CONNECT_TIMEOUT_S = 10.0  # to reach an existing Dask scheduler
 
 
 def _one_line(exc: BaseException) -> str:
@@ -87,16 +90,39 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+# What a worker imports once, in the fork server, before it forks the workers.
+PRELOAD = ["tools.sweep.execute", "tools.sim.offline", "tools.sim.lockstep"]
+
+
+def _worker_context() -> multiprocessing.context.BaseContext:
+    """Workers forked from a fork server that imported the run's modules: each starts with
+    them loaded (no import per worker) and without the parent's threads (a progress bar's,
+    Dask's) or its heap of unrelated objects (pyarrow, the spec) for the garbage collector
+    to walk. Where there is no fork server (not POSIX), spawn."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)
+    return ctx
+
+
+Task = Callable[[list[Run], Document, tuple[str, ...], str], list[Row]]
+
+
 def run_processes(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str,
-                  workers: int) -> Iterator[list[Row]]:  # fmt: skip
-    """Rows of each batch as it completes, on a pool of ``workers`` local processes."""
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_batch, b, base, metrics, mode): b for b in batches(runs, workers)}
+                  workers: int, task: Task = run_batch) -> Iterator[list[Row]]:  # fmt: skip
+    """Rows of each batch as it completes, on a pool of ``workers`` local processes
+    (``task``: what runs a batch; the benchmark times it)."""
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context())
+    try:
+        futures = {pool.submit(task, b, base, metrics, mode): b for b in batches(runs, workers)}
         for f in as_completed(futures):
             try:
                 yield f.result()
             except Exception as exc:  # a worker died (BrokenProcessPool) or the batch could not be sent
                 yield lost_rows(futures[f], metrics, exc)
+    finally:  # interrupted: the batches not started are dropped, not run before returning
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def local_cluster(workers: int) -> Any:
@@ -108,7 +134,8 @@ def local_cluster(workers: int) -> Any:
 
 
 def run_dask(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str, workers: int,
-             scheduler: str | None, retries: int, on_client: Callable[[Any], None] | None = None) -> Iterator[list[Row]]:  # fmt: skip
+             scheduler: str | None, retries: int, on_client: Callable[[Any], None] | None = None,
+             task: Task = run_batch) -> Iterator[list[Row]]:  # fmt: skip
     """Rows of each batch as it completes, on the Dask cluster at ``scheduler`` (its workers
     must have abs-bench installed) or on a LocalCluster of ``workers`` processes."""
     try:
@@ -119,7 +146,7 @@ def run_dask(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: st
     cluster = None
     if scheduler:
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             raise BenchError(f"--scheduler {scheduler}: cannot connect: {_one_line(exc)}") from None
     else:
@@ -131,7 +158,7 @@ def run_dask(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: st
         n = workers if not scheduler else max(1, sum(client.nthreads().values()))
         parts = batches(runs, n)
         base_f = client.scatter(base, broadcast=True)
-        futures = client.map(run_batch, parts, base=base_f, metrics=metrics, mode=mode, retries=retries, pure=False)
+        futures = client.map(task, parts, base=base_f, metrics=metrics, mode=mode, retries=retries, pure=False)
         lookup = {f.key: b for f, b in zip(futures, parts)}
         for f in dask_completed(futures):
             try:

@@ -2,8 +2,9 @@
 
 Both read the results table. Heat maps show the worst run in each cell (the metric's
 ``worse`` direction), because a map is read for where the controller leaves the limit.
-A key with few values (a grid key, a choice) gets one cell per value; a drawn key gets
-``BINS`` equal bins over its range.
+A grid or choice key with up to ``MAX_CATEGORIES`` values gets one cell per value; a
+drawn key (uniform, normal: ``drawn`` in its field's metadata) ``BINS`` equal bins over
+its range.
 """
 
 from __future__ import annotations
@@ -71,11 +72,11 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _axis(values: np.ndarray) -> tuple[np.ndarray, list[str]]:
+def _axis(values: np.ndarray, drawn: bool) -> tuple[np.ndarray, list[str]]:
     """Each row's cell index along one key, and the cells' labels."""
     if values.dtype.kind in "fi":
         uniq = np.unique(values[np.isfinite(values)])
-        if 0 < uniq.size <= MAX_CATEGORIES:
+        if not drawn and 0 < uniq.size <= MAX_CATEGORIES:
             return np.searchsorted(uniq, values), [f"{u:.4g}" for u in uniq]
         lo, hi = (float(uniq.min()), float(uniq.max())) if uniq.size else (0.0, 1.0)
         edges = np.linspace(lo, hi, BINS + 1)
@@ -90,8 +91,8 @@ def cells(table: pa.Table, m: MapSpec, controller: str) -> tuple[np.ndarray, np.
     """Over one controller's ok rows: the worst metric per (y, x) cell (NaN: no finite value
     there) and the count of rows whose metric is NaN (a stop ratio of a car that never stopped)."""
     ok = (_col(table, "controller") == controller) & (_col(table, "status") == "ok")
-    xi, xl = _axis(_col(table, m.x))
-    yi, yl = _axis(_col(table, m.y))
+    xi, xl = _axis(_col(table, m.x), _drawn(table, m.x))
+    yi, yl = _axis(_col(table, m.y), _drawn(table, m.y))
     z = _col(table, m.metric).astype(float)
     worse_high = METRICS[m.metric].worse == "high"
     grid = np.full((len(yl), len(xl)), np.nan)
@@ -104,6 +105,10 @@ def cells(table: pa.Table, m: MapSpec, controller: str) -> tuple[np.ndarray, np.
         if math.isnan(cur) or (z[i] > cur if worse_high else z[i] < cur):
             grid[yi[i], xi[i]] = z[i]
     return grid, missing, xl, yl
+
+
+def _drawn(table: pa.Table, key: str) -> bool:
+    return (table.schema.field(key).metadata or {}).get(b"drawn") == b"1"
 
 
 def _label(table: pa.Table, key: str) -> str:

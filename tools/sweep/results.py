@@ -1,8 +1,8 @@
 """``DIR/results.parquet``: one row per run, written with pyarrow; and resuming from it.
 
 Columns: ``run_id``, ``status`` (ok or error), ``error``, ``controller``, ``grid_point``,
-``draw``, ``noise_seed``, one per varied key (SI; a label for override sets; the unit in
-the field's metadata), one per metric, and ``spec_hash``. Rows are sorted by run_id.
+``draw``, ``noise_seed``, one per varied key (SI; a label for override sets; in the
+field's metadata its unit, and drawn = 1 for a uniform or normal key), one per metric, and ``spec_hash``. Rows are sorted by run_id.
 
 The file is rewritten whole (a temporary file, then an atomic rename) every
 ``CHECKPOINT_S`` and at the end, so that an interrupted sweep keeps what it ran and
@@ -48,7 +48,10 @@ def schema(spec: SweepSpec) -> pa.Schema:
     for key in spec.keys:
         values, unit = _key_values(spec, key)
         numeric = all(isinstance(v, float) for v in values)
-        fields.append(pa.field(key, pa.float64() if numeric else pa.string(), metadata={"unit": (unit or "1") if numeric else ""}))
+        law = dict(spec.monte_carlo).get(key)
+        drawn = law is not None and law.kind != "choice"  # continuous: the heat maps bin it
+        fields.append(pa.field(key, pa.float64() if numeric else pa.string(),
+                               metadata={"unit": (unit or "1") if numeric else "", "drawn": "1" if drawn else "0"}))
     for m in spec.metrics:
         fields.append(pa.field(m, pa.float64(), metadata={"unit": METRICS[m].unit, "doc": METRICS[m].doc}))
     fields.append(pa.field("spec_hash", pa.string()))

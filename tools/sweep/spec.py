@@ -139,7 +139,7 @@ def load_spec(path: str | Path, *, runs: int | None = None, mode: str | None = N
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(f"{path}: cannot read: {exc}") from None
     if runs is not None:
-        if "monte_carlo" not in data:
+        if not isinstance(data.get("monte_carlo"), dict):
             raise SpecError(f"{path}: --runs needs a [monte_carlo] table")
         if runs < 1:
             raise SpecError(f"{path}: --runs must be >= 1, got {runs}")
