@@ -11,7 +11,8 @@ Printed as runs per second and as ratios:
 
 Each configuration runs ``rounds`` times, interleaved, and keeps its best time: on a
 shared machine the best is the least disturbed. The machine's load (``os.getloadavg``)
-is printed beside, because 2 busy cores cannot show a 2-core speed-up.
+is printed beside, and the cores each configuration got (its runs' CPU seconds over its
+wall time), because 2 cores busy with other work cannot show a 2-core speed-up.
 
 ``python -m tools.sweep.benchmark [SPEC] [--runs N] [--out DIR]`` or
 ``abs-bench sweep SPEC --benchmark --out DIR`` (the spec's first runs).
@@ -122,10 +123,11 @@ def measure(spec: SweepSpec, runs: list[Run], rounds: int = 3) -> dict[str, Any]
 def report(r: dict[str, Any]) -> str:
     lines = [f"{r['runs']} runs ({r['mode']}), one run {r['run_s'] * 1e3:.0f} ms in-process; "
              f"load average {r['loadavg_1min']:.2f} on {r['cpus']} CPUs", "",
-             "| executor | wall s | runs/s |", "|---|---|---|"]  # fmt: skip
+             "| executor | wall s | runs/s | runs' CPU s | cores it got (CPU s / wall s) |",
+             "|---|---|---|---|---|"]  # fmt: skip
     for k, v in r["runs_per_s"].items():
-        lines.append(f"| {k} | {r['wall_s'][k]:.2f} | {v:.2f} |")
-    lines.append(f"| dask x2 cluster start (once a sweep) | {r['wall_s']['dask x2 start']:.2f} | |")
+        lines.append(f"| {k} | {r['wall_s'][k]:.2f} | {v:.2f} | {r['cpu_s'][k]:.2f} | {r['cpu_s'][k] / r['wall_s'][k]:.2f} |")
+    lines.append(f"| dask x2 cluster start (once a sweep) | {r['wall_s']['dask x2 start']:.2f} | | | |")
     lines += ["",
               f"parallel efficiency, processes x2 / (2 x processes x1): {r['parallel_efficiency_processes']:.3f} (target >= 0.85)",
               f"parallel efficiency, dask x2 / (2 x processes x1):      {r['parallel_efficiency_dask']:.3f}",
