@@ -264,3 +264,37 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
                  "--scheduler", "tcp://127.0.0.1:9", "--runs", "1") == 2  # fmt: skip
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cannot connect" in err
+
+
+def dying_batch(runs, base, metrics, mode):  # type: ignore[no-untyped-def]
+    """A task whose worker dies on the batch holding run 1 (as an OOM kill would)."""
+    import os
+
+    if any(r.run_id == 1 for r in runs):
+        os._exit(3)
+    return ex.run_batch(runs, base, metrics, mode)
+
+
+def test_a_dead_worker_gives_error_rows_and_resume_runs_them_again(tmp_path, monkeypatch):
+    spec = load_spec(write(tmp_path, SMALL), runs=1)
+    runs = expand(spec)
+    rows = [r for batch in ex.run_processes(runs, spec.base, spec.metrics, spec.mode, 1, task=dying_batch) for r in batch]
+    assert sorted(r["run_id"] for r in rows) == [0, 1, 2, 3]
+    lost = [r for r in rows if r["status"] == "error"]
+    assert lost and all(r["error"].startswith(ex.LOST) for r in lost) and 1 in {r["run_id"] for r in lost}
+    # Such rows are run again by --resume; a run's own error is not.
+    out = tmp_path / "out"
+    assert sweep(tmp_path / "spec.toml", "--out", out, "--runs", "1", "--workers", "1") == 0
+    table = pq.read_table(out / RESULTS).to_pandas()
+    table.loc[[1, 2], "status"] = "error"
+    table.loc[1, "error"] = ex.LOST + "BrokenProcessPool: gone"
+    table.loc[2, "error"] = "ScenarioError: kept"
+    import pyarrow as pa
+
+    pq.write_table(pa.Table.from_pandas(table, schema=pq.read_schema(out / RESULTS), preserve_index=False), out / RESULTS)
+    ran: list[list[int]] = []
+    real = ex.execute
+    monkeypatch.setattr(ex, "execute", lambda r, *a, **k: (ran.append([x.run_id for x in r]), real(r, *a, **k))[1])
+    assert sweep(tmp_path / "spec.toml", "--out", out, "--runs", "1", "--resume", "--workers", "1") == 0
+    after = pd.read_parquet(out / RESULTS)
+    assert ran == [[1]] and after.loc[1, "status"] == "ok" and after.loc[2, "error"] == "ScenarioError: kept"

@@ -69,7 +69,9 @@ def sweep(spec, args: argparse.Namespace, maps: list) -> int:  # type: ignore[no
     from tqdm import tqdm
 
     from tools.analysis.summary import clean
-    from tools.sweep.execute import default_workers, execute
+    import pyarrow.compute as pc
+
+    from tools.sweep.execute import LOST, default_workers, execute
     from tools.sweep.maps import format_summary, heat_map, map_file, summary
     from tools.sweep.results import RESULTS, ResultsWriter, read_existing
     from tools.sweep.runs import expand
@@ -78,6 +80,9 @@ def sweep(spec, args: argparse.Namespace, maps: list) -> int:  # type: ignore[no
     if (out / RESULTS).exists() and not args.resume:
         raise BenchError(f"{out / RESULTS} exists: --resume to continue it, or another --out")
     existing = read_existing(out, spec) if args.resume else None
+    if existing is not None:  # runs an executor lost (a worker died) are run again; a run's own error is kept
+        lost = pc.starts_with(existing.column("error"), LOST)
+        existing = existing.filter(pc.invert(lost))
     done = set(existing.column("run_id").to_pylist()) if existing is not None else set()
     runs = expand(spec)
     todo = [r for r in runs if r.run_id not in done]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing
 import multiprocessing.context
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Iterator
 
@@ -80,9 +81,12 @@ def run_batch(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: s
     return [run_one(r, base, metrics, mode) for r in runs]
 
 
+LOST = "executor: "  # the error of a run its executor lost (not the run's own failure): --resume runs it again
+
+
 def lost_rows(runs: list[Run], metrics: tuple[str, ...], exc: BaseException) -> list[Row]:
     """Error rows for a batch the executor could not run."""
-    return [_row(r, "error", f"executor: {_one_line(exc)}", metrics, None) for r in runs]
+    return [_row(r, "error", f"{LOST}{_one_line(exc)}", metrics, None) for r in runs]
 
 
 def default_workers() -> int:
@@ -106,6 +110,12 @@ def _worker_context() -> multiprocessing.context.BaseContext:
     return ctx
 
 
+def _ignore_sigint() -> None:
+    """A worker leaves Ctrl-C to the sweep, which keeps the rows so far and stops; a worker
+    interrupted mid-batch would turn its runs into error rows that --resume skips."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 Task = Callable[[list[Run], Document, tuple[str, ...], str], list[Row]]
 
 
@@ -113,7 +123,7 @@ def run_processes(runs: list[Run], base: Document, metrics: tuple[str, ...], mod
                   workers: int, task: Task = run_batch) -> Iterator[list[Row]]:  # fmt: skip
     """Rows of each batch as it completes, on a pool of ``workers`` local processes
     (``task``: what runs a batch; the benchmark times it)."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context())
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context(), initializer=_ignore_sigint)
     try:
         futures = {pool.submit(task, b, base, metrics, mode): b for b in batches(runs, workers)}
         for f in as_completed(futures):

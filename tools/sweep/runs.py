@@ -86,9 +86,10 @@ def expand(spec: SweepSpec) -> list[Run]:
     return runs
 
 
-def batches(runs: list[Any], workers: int, *, per_worker: int = 4, max_size: int = 32) -> list[list[Any]]:
+def batches(runs: list[Any], workers: int, *, per_worker: int = 4, max_size: int = 8) -> list[list[Any]]:
     """Runs in chunks for the executors: about ``per_worker`` chunks a worker (so that a
-    slow chunk cannot idle the others for long), at most ``max_size`` runs each (so the
-    progress bar moves), at least one run."""
+    slow chunk cannot idle the others for long), at most ``max_size`` runs each (so that
+    the progress bar moves and Ctrl-C keeps all but the last seconds), at least one run.
+    A task costs the pool about a millisecond, a run 0.1-10 s: 8 runs make it negligible."""
     size = max(1, min(max_size, -(-len(runs) // max(1, workers * per_worker))))
     return [runs[i : i + size] for i in range(0, len(runs), size)]
