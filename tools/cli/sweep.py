@@ -8,8 +8,12 @@ import json
 import sys
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from tools.errors import BenchError
+
+if TYPE_CHECKING:
+    from tools.sweep.spec import MapSpec, SweepSpec
 
 ENVELOPE = "envelope.toml"
 
@@ -65,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     return sweep(spec, args, maps)
 
 
-def sweep(spec, args: argparse.Namespace, maps: list) -> int:  # type: ignore[no-untyped-def]
+def sweep(spec: SweepSpec, args: argparse.Namespace, maps: list[MapSpec]) -> int:
+    """Run the spec's runs not yet in DIR, write the results, print the summary, draw the maps."""
     from tqdm import tqdm
 
     from tools.analysis.summary import clean
@@ -91,7 +96,7 @@ def sweep(spec, args: argparse.Namespace, maps: list) -> int:  # type: ignore[no
     print(f"abs-bench sweep: {spec.path.name} (hash {spec.hash}): {len(runs)} runs, {len(runs) - len(todo)} already "
           f"in {RESULTS}, {len(todo)} to run in {spec.mode} mode on {where} ({workers} workers)", flush=True)  # fmt: skip
 
-    def dashboard(client) -> None:  # type: ignore[no-untyped-def]
+    def dashboard(client: Any) -> None:
         if args.scheduler and client.dashboard_link:
             print(f"abs-bench sweep: Dask dashboard {client.dashboard_link}", flush=True)
 
