@@ -18,8 +18,8 @@ from dbc.secoc import KeyFileError
 from tools import native
 from tools.errors import BenchError
 
-COMMANDS = ("sim", "report", "run", "verify", "decode", "plot", "latency", "bench", "soak", "observability", "vcan",
-            "uds", "keygen")
+COMMANDS = ("sim", "report", "run", "verify", "sweep", "decode", "plot", "latency", "bench", "soak", "observability",
+            "vcan", "uds", "keygen")
 
 
 def build_parser() -> argparse.ArgumentParser:
