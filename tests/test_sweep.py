@@ -201,12 +201,14 @@ def info(period_s: float = 0.01) -> RunInfo:
 def test_lock_time_counts_the_longest_lock_above_15_kmh():
     v = np.array([20, 20, 20, 20, 20, 3, 3, 3, 3], dtype=float)
     slip = np.array([-1, -1, -0.1, -1, -0.96, -1, -1, -1, -1], dtype=float)
-    assert max_lock_s_above_15kmh({"v_mps": v, "slip": slip}, info()) == pytest.approx(0.02)
-    assert max_lock_s_above_15kmh({"v_mps": v, "slip": slip * 0.5}, info()) == 0.0
+    t = np.arange(len(v)) * 0.01
+    assert max_lock_s_above_15kmh({"t_s": t, "v_mps": v, "slip": slip}, info()) == pytest.approx(0.02)
+    assert max_lock_s_above_15kmh({"t_s": t, "v_mps": v, "slip": slip * 0.5}, info()) == 0.0
 
 
 def test_slip_rms_is_over_the_active_periods():
-    cols = {"slip": np.array([-0.1, -0.3, -1.0]), "slip_target": np.full(3, -0.2), "mode": np.array([1, 1, 0])}
+    cols = {"slip": np.array([-0.1, -0.3, -1.0]), "slip_target": np.full(3, -0.2), "mode": np.array([1, 1, 0]),
+            "v_mps": np.full(3, 20.0)}
     assert slip_rms(cols, info()) == pytest.approx(0.1)
     assert math.isnan(slip_rms({**cols, "mode": np.zeros(3)}, info()))
 

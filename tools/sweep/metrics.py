@@ -6,21 +6,22 @@ does not exist for that run (a stop distance of a run that did not stop). Each s
 which way is worse, so that summaries and heat maps can show the worst case.
 
 The stop distance and its ratio to the physical limit with drag come from
-``tools.analysis.summary.summarise``, the figures of ``summary.json``.
+``tools.analysis.summary.summarise``, the figures of ``summary.json``; the wheel lock, the
+slip error and the adhesion utilisation from ``tools.analysis.metrics``, the definitions
+``abs-bench verify`` judges by (the README's "Verification catalogue").
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 
+from tools.analysis import metrics as catalogue
 from tools.analysis.summary import summarise
 
-LOCK_SLIP = -0.95  # a wheel counts as locked while its slip is at or below this (-1: no rotation)
-LOCK_MIN_SPEED_MPS = 15.0 / 3.6  # locks count only above 15 km/h (as R13-H Annex 6 judges them)
+LOCK_SLIP = catalogue.LOCK_SLIP
 
 Columns = dict[str, np.ndarray]
 
@@ -36,7 +37,7 @@ class RunInfo:
     drag_per_mass: float  # C_v / M_v [1/m]
     T_max: float
     phi: float
-    catalogue_test: str | None = None  # the catalogue test this run is, if any (none yet: see epsilon)
+    catalogue_test: str | None = None  # the catalogue test this run is, if any
     cache: dict[str, Any] = field(default_factory=dict)
 
     def summary(self, cols: Columns) -> dict[str, Any]:
@@ -76,28 +77,20 @@ def stop_ratio(cols: Columns, info: RunInfo) -> float:
 
 
 def max_lock_s_above_15kmh(cols: Columns, info: RunInfo) -> float:
-    """The longest stretch of consecutive periods with slip <= LOCK_SLIP while v > 15 km/h."""
-    locked = (cols["slip"] <= LOCK_SLIP) & (cols["v_mps"] > LOCK_MIN_SPEED_MPS)
-    if not locked.any():
-        return 0.0
-    # Run lengths of True: the gaps between the edges of the padded series.
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], locked.astype(np.int8), [0]))))
-    return float((edges[1::2] - edges[::2]).max() * info.period_s)
+    """The longest wheel lock while v > 15 km/h (``tools.analysis.metrics.max_lock_s``)."""
+    return catalogue.max_lock_s(cols)
 
 
 def slip_rms(cols: Columns, info: RunInfo) -> float:
-    """RMS of slip - slip_target over the periods the ABS is active (mode 1)."""
-    active = cols["mode"] == 1
-    if not active.any():
-        return float("nan")
-    err = cols["slip"][active] - cols["slip_target"][active]
-    return float(math.sqrt(float(np.mean(err * err))))
+    """RMS of slip - slip_target while the ABS is active above 1 m/s (``tools.analysis.metrics.slip_rms``)."""
+    return catalogue.slip_rms(cols)
 
 
 def epsilon(cols: Columns, info: RunInfo) -> float:
-    """Adhesion utilisation z_AL / k_M of a catalogue test. The catalogue (abs-bench verify)
-    is not in this tree: NaN for every run until the registry points at its function."""
-    return float("nan")
+    """Adhesion utilisation z_AL / k_M (R13-H Annex 6), k_M the road's peak: defined for a run
+    that brakes through 45 -> 15 km/h, as the catalogue's adhesion-utilisation tests do (from
+    55 km/h); NaN for others."""
+    return catalogue.adhesion_utilisation(cols, info.g, info.mu_p)
 
 
 METRICS: dict[str, Metric] = {m.name: m for m in (
@@ -109,7 +102,7 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
            f"longest wheel lock (slip <= {LOCK_SLIP}) while v > 15 km/h"),
     Metric("slip_rms", slip_rms, "1", "high", "RMS of slip - slip_target while the ABS is active (mode 1)"),
     Metric("epsilon", epsilon, "1", "low",
-           "adhesion utilisation z_AL / k_M of a catalogue test (NaN: no catalogue in this tree yet)"),
+           "adhesion utilisation z_AL / k_M (R13-H Annex 6): the braking rate from 45 to 15 km/h over the road's peak"),
 )}  # fmt: skip
 
 
