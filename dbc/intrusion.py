@@ -41,14 +41,18 @@ _BURST: Final = IdsKind.AUTH_BURST
 class _Track:
     """Per identifier: the token bucket, the last good-CRC frame, recent SecOC failures."""
 
-    __slots__ = ("cycle_s", "capacity", "tokens", "t_last", "recent", "e2e", "fails")
+    __slots__ = ("cycle_s", "capacity", "tokens", "t_last", "by_counter", "seen_at", "n", "e2e", "fails")
 
     def __init__(self, cycle_s: float, e2e: bool) -> None:
         self.cycle_s = cycle_s
         self.capacity = max(BURST_S / cycle_s, 10.0) if cycle_s > 0 else 0.0
         self.tokens = self.capacity
         self.t_last: float | None = None
-        self.recent: list[bytes] = []  # the last CLASH_WINDOW good-CRC frames
+        # The last good-CRC frame with each alive counter value, and when (in good-CRC frames):
+        # one look per frame instead of a scan of the window.
+        self.by_counter: list[bytes] = [b""] * 16
+        self.seen_at: list[int] = [-CLASH_WINDOW - 1] * 16
+        self.n = 0
         self.e2e = e2e
         self.fails: list[float] = []
 
@@ -90,14 +94,14 @@ class IntrusionDetector:
                 self._flag(fid, _TOO_FAST)
         reason = result.reason if isinstance(result, Rejected) else None
         if tr.e2e and reason not in _NO_CRC and len(data) >= 2:
-            cur = bytes(data)
+            cur = data if isinstance(data, bytes) else bytes(data)
             ctr = cur[1] & 0x0F
-            recent = tr.recent
-            if any((f[1] & 0x0F) == ctr and f != cur for f in recent):
+            n = tr.n
+            if n - tr.seen_at[ctr] <= CLASH_WINDOW and tr.by_counter[ctr] != cur:
                 self._flag(fid, _CLASH)
-            recent.append(cur)
-            if len(recent) > CLASH_WINDOW:
-                del recent[0]
+            tr.by_counter[ctr] = cur
+            tr.seen_at[ctr] = n
+            tr.n = n + 1
         if reason in _AUTH:
             fails = tr.fails
             fails.append(t_s)

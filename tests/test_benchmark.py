@@ -198,8 +198,9 @@ def test_bench_command_writes_bench_json(tmp_path):
     for key in ("raw_roundtrip_p99_us", "naive_echo_p99_us", "ecu_reaction_p99_us", "ecu_step_us",
                 "lockstep_realtime_factor", "lockstep_realtime_factor_pure", "plant_jitter_p99_us"):  # fmt: skip
         assert doc[key] is not None and doc[key] > 0, key
-    assert set(doc["lockstep"]) == {"cores", "inprocess", "inprocess_pure", "remote", "socketcan"}
+    assert set(doc["lockstep"]) == {"cores", "inprocess", "inprocess_secoc", "inprocess_pure", "remote", "socketcan"}
     assert doc["lockstep"]["inprocess_pure"]["native"].startswith("off")  # the plain sources, beside the build
+    assert "no SecOC" in doc["lockstep"]["inprocess"]["what"] and "SecOC on" in doc["lockstep"]["inprocess_secoc"]["what"]
     assert "| target |" in run.stdout and "wrote" in run.stdout
 
 

@@ -78,14 +78,17 @@ def cores(doc: Document, repeats: int = 5) -> Lockstep:
                        native=native.status()[1])  # fmt: skip
 
 
-def inprocess(doc: Document, repeats: int = 5, transport: str = "inprocess") -> Lockstep:
+def inprocess(doc: Document, repeats: int = 5, transport: str = "inprocess", authenticated: bool = False) -> Lockstep:
+    """Both nodes in one thread (``run_lockstep``), best of ``repeats``; without SecOC (the
+    speed target's row, as it was measured before authentication) or with a run's key."""
     walls = []
     for _ in range(repeats):
-        r = run_lockstep(doc)
+        r = run_lockstep(doc, unauthenticated=not authenticated)
         walls.append(r.wall_s)
     note = "" if r.plant.counters.lost == 0 else f"{r.plant.counters.lost} commands lost"
     how = "mypyc build" if native.compiled() else "plain Python"
-    return Lockstep.of(transport, f"both node shells, one thread, in-process link (tools.sim.lockstep), {how}",
+    how += ", SecOC on" if authenticated else ", no SecOC"
+    return Lockstep.of(transport, f"both nodes, one thread (tools.sim.lockstep), {how}",
                        r.periods, min(walls), r.plant.cfg.period_s, note=note, median_wall_s=statistics.median(walls),
                        native=native.status()[1])  # fmt: skip
 

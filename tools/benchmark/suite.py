@@ -181,6 +181,8 @@ def _lockstep(rec: _Recorder, out: Path, sizes: Sizes) -> None:
         doc = load(with_end_time(LOCKSTEP_SCENARIO, seconds, out / "lockstep"))
     results: dict[str, Any] = {}
     for name, fn in (("cores", lambda: lockstep_speed.cores(doc)), ("inprocess", lambda: lockstep_speed.inprocess(doc)),
+                     ("inprocess_secoc", lambda: lockstep_speed.inprocess(doc, transport="inprocess_secoc",
+                                                                          authenticated=True)),
                      ("inprocess_pure", lambda: lockstep_speed.inprocess_pure(doc))):  # fmt: skip
         r = rec.run(f"lockstep:{name}", fn)
         results[name] = r.to_dict() if r else None

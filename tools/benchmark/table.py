@@ -166,7 +166,7 @@ def table(doc: dict[str, Any]) -> str:
     span = f", first {secs:g} s" if secs else ""
     lines += ["", f"| lockstep (paper-fig5{span}) | periods | steps/s | x real time | loop wall [s] | median wall [s] "
                   "| whole run [s] |", "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
-    for key in ("cores", "inprocess", "inprocess_pure", "remote", "socketcan"):
+    for key in ("cores", "inprocess", "inprocess_secoc", "inprocess_pure", "remote", "socketcan"):
         r = _get(doc, "lockstep", key)
         if r is None:
             lines.append(f"| {key} | - | - | - | - | - | {_why(doc, 'lockstep:' + key)} |")
@@ -178,6 +178,10 @@ def table(doc: dict[str, Any]) -> str:
                       _get(doc, "lockstep", "inprocess_pure", "realtime_factor"))  # fmt: skip
     if native_x is not None:
         lines.append(f"\nin process, mypyc build / plain Python, this run: {native_x:.2f}x")
+    auth_x = _ratio(_get(doc, "lockstep", "inprocess", "realtime_factor"),
+                    _get(doc, "lockstep", "inprocess_secoc", "realtime_factor"))  # fmt: skip
+    if auth_x is not None:
+        lines.append(f"in process, no SecOC / SecOC (the cost of authentication), this run: {auth_x:.2f}x")
 
     lines += ["", "| EcuCore.step [us] | scenario | calls | CPU mean | wall mean | p50 | p99 | max |",
               "|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
