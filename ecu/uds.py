@@ -130,7 +130,7 @@ DTCS: Final[tuple[Dtc, ...]] = (
     Dtc(0xD0308F, "ERROR_FRAME", "CAN error frames on the bus"),
     # SecOC (U1011: a secured message) and the ECU's own handling of its input
     Dtc(0xD01183, "BAD_MAC", "SecOC authenticator wrong: a frame forged without the key, or corrupted"),
-    Dtc(0xD01182 + 0x100, "STALE_FRESHNESS", "SecOC freshness not newer than the last accepted: a replay"),
+    Dtc(0xD01282, "STALE_FRESHNESS", "SecOC freshness not newer than the last accepted: a replay"),
     Dtc(0x504192, "STALE_DROPPED", "WheelSpeed frames dropped unanswered: the ECU fell behind and answered the newest"),
     Dtc(0xD02181, "BENCH_REFUSED", "BenchControl command refused in the node's state (dbc.bench_rules)"),
 )

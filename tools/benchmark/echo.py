@@ -78,7 +78,8 @@ def main(args: list[str] | None = None) -> int:
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the DBC (default: the packaged abs_bench.dbc)")
     a = p.parse_args(args)
     db = cantools.database.load_file(str(a.dbc))
-    bus = can.Bus(interface=a.interface, channel=a.channel)
+    # The control frames are CAN FD: on socketcan a node must ask for them (python-can's fd=True).
+    bus = can.Bus(interface=a.interface, channel=a.channel, **({"fd": True} if a.interface == "socketcan" else {}))
     node = NaiveEcho(bus, db)
 
     def stop(signum: int, frame: Any) -> None:
