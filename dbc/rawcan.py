@@ -18,7 +18,7 @@ from __future__ import annotations
 import select
 import socket
 import struct
-from typing import Final
+from typing import Any, Final
 
 import can
 
@@ -123,6 +123,9 @@ class FrameIO:
     def __init__(self, bus: can.BusABC, sock: socket.socket | None = None) -> None:
         self.bus = bus
         self.sock = sock if sock is not None else raw_socket(bus)
+        self._poll: Any = select.poll()  # typeshed's select.poll object, registered once
+        if self.sock is not None:
+            self._poll.register(self.sock, select.POLLIN)
 
     @property
     def raw(self) -> bool:
@@ -144,15 +147,30 @@ class FrameIO:
             self.send(f)
 
     def recv(self, timeout: float | None) -> CanFrame | None:
-        """The next frame within ``timeout`` seconds (None: wait as long as it takes)."""
+        """The next frame within ``timeout`` seconds (None: wait as long as it takes).
+
+        On the raw socket: ``poll`` says whether a frame is there before it is read, so the
+        common empty check (``timeout`` 0, the drain after each frame) costs one syscall and
+        no exception; inside the TCG guest a ``recv`` that fails with EAGAIN costs 71 us,
+        ``poll(0)`` 13 us, ``select`` 20-40 us. ``poll`` counts whole milliseconds, so a
+        wait of 1 ms or more polls for its whole milliseconds (returning up to 1 ms early,
+        the callers wait again for the rest) and a shorter one uses ``select``, exact to the
+        microsecond (the plant's pacing needs that)."""
         sock = self.sock
         if sock is None:
             msg = self.bus.recv(timeout)
             return None if msg is None else frame_of(msg)
         try:
-            if timeout is None or timeout > 0.0:
+            if timeout is None:
+                self._poll.poll()
+            elif timeout >= 1e-3:
+                if not self._poll.poll(int(timeout * 1e3)):
+                    return None
+            elif timeout > 0.0:
                 if not select.select([sock], [], [], timeout)[0]:
                     return None
+            elif not self._poll.poll(0):
+                return None
             buf = sock.recv(CANFD_MTU, socket.MSG_DONTWAIT)
         except BlockingIOError:
             return None

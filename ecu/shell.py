@@ -46,10 +46,11 @@ class EcuShell:
     def stop_requested(self, value: bool) -> None:
         self.node.stop_requested = value
 
-    def handle(self, frames: list[dbc.CanFrame]) -> bool:
-        """Frames read together: the node's answer sent, its row recorded; True for an answered WheelSpeed."""
+    def handle(self, frames: list[dbc.CanFrame], now_s: float | None = None) -> bool:
+        """Frames read together at ``now_s`` (``perf_counter``; read here when not given): the
+        node's answer sent, its row recorded; True for an answered WheelSpeed."""
         node = self.node
-        reaction = node.receive_batch(frames, time.perf_counter())
+        reaction = node.receive_batch(frames, time.perf_counter() if now_s is None else now_s)
         if reaction.frames:
             self.io.send_all(reaction.frames)
         row = reaction.row
@@ -62,23 +63,28 @@ class EcuShell:
     def run(self, max_idle_s: float | None = None) -> None:
         """Handle frames until STOP, a signal, or ``max_idle_s`` without any frame."""
         node, io, uds = self.node, self.io, self.node.uds
+        uds_id = uds.rx_id
         period_s, timeout_s = node.cfg.period_s, node.timeout_s
-        last_s = idle_since = answered_s = time.monotonic()  # last frame, last answered WheelSpeed
+        # One clock, read once per wake-up: inside the TCG guest (HPET) a read costs 6 us.
+        clock = time.perf_counter
+        last_s = idle_since = answered_s = clock()  # last frame, last answered WheelSpeed
         while not node.stop_requested:
-            wait = last_s + timeout_s - time.monotonic()
             busy = uds.busy
+            wait = last_s + timeout_s - clock()
             f = io.recv(max(0.0, min(wait, period_s) if busy else wait))
-            now = time.monotonic()
+            now = clock()
             if f is not None:
                 batch = [f]
+                control = f.arbitration_id != uds_id
                 while len(batch) < DRAIN_MAX and (g := io.recv(0.0)) is not None:
                     batch.append(g)
-                if self.handle(batch):
+                    control = control or g.arbitration_id != uds_id
+                if self.handle(batch, now):
                     answered_s = now
-                if any(g.arbitration_id != uds.rx_id for g in batch):
+                if control:  # a tester's frames do not keep the ECU out of its timeout
                     last_s = idle_since = now
             elif now - last_s >= timeout_s:
-                io.send_all(node.timeout(time.perf_counter()))
+                io.send_all(node.timeout(now))
                 last_s = now
                 if max_idle_s is not None and now - idle_since > max_idle_s:
                     break

@@ -420,6 +420,7 @@ class UdsLink:
         self.stack = isotp.TransportLayerLogic(self._rx, self._tx, address, error_handler=self._error,
                                                params={"tx_padding": PADDING, "blocksize": 0, "stmin": 0})  # fmt: skip
         self.errors = 0
+        self._active = False  # frames fed or a transfer under way: what ``busy`` reads, per frame
 
     def _rx(self, timeout: float) -> isotp.CanMessage | None:
         return self._inbox.popleft() if self._inbox else None
@@ -433,12 +434,14 @@ class UdsLink:
     def feed(self, arbitration_id: int, pdu: bytes) -> None:
         """One received ISO-TP frame (cheap: the work is done in ``service``)."""
         self._inbox.append(isotp.CanMessage(arbitration_id, len(pdu), pdu))
+        self._active = True
 
     @property
     def busy(self) -> bool:
-        """Frames to take in, a request being received or a response being sent."""
-        s = self.stack
-        return bool(self._inbox) or s.transmitting() or s.rx_state is not s.RxState.IDLE or s.available()
+        """Frames to take in, a request being received or a response being sent. Read by the
+        shell at every wake-up, so it is a flag that ``feed`` sets and ``service`` updates,
+        not four calls into can-isotp (about 60 us inside the TCG guest)."""
+        return self._active
 
     def service(self, now_s: float) -> list[CanFrame]:
         """Run the transport and the server once (bounded: the frames received so far and
@@ -451,4 +454,6 @@ class UdsLink:
                 stack.send(resp)
                 stack.process()
         out, self._outbox = self._outbox, []
+        self._active = bool(self._inbox) or stack.transmitting() or stack.rx_state is not stack.RxState.IDLE \
+            or stack.available()
         return out

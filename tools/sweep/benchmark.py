@@ -4,13 +4,14 @@
 Printed as runs per second and as ratios:
 - parallel efficiency = rate(2 workers) / (2 rate(1 worker)), for the pool and for Dask;
 - the executor's overhead per run = time on 1 worker / time in this process - 1
-  (pool start, pickling, batching), and Dask's over the pool's at 2 workers;
+  (pickling, batching, the results' way back; the pool's start, once a sweep, is printed
+  apart), and Dask's over the pool's at 2 workers;
 - the runs' CPU seconds, measured inside whichever process ran each batch (less disturbed
   by other load on the machine than wall time): in a worker against in this process, and
   two workers at once against one (a bound on any executor's efficiency).
 
-Each configuration runs ``rounds`` times, interleaved, and keeps its best time: on a
-shared machine the best is the least disturbed. The machine's load (``os.getloadavg``)
+All configurations run once a round, ``rounds`` rounds; each ratio is taken within a round
+and the median over the rounds is reported (``measure``). The machine's load (``os.getloadavg``)
 is printed beside, and the cores each configuration got (its runs' CPU seconds over its
 wall time), because 2 cores busy with other work cannot show a 2-core speed-up.
 
@@ -21,14 +22,17 @@ wall time), because 2 cores busy with other work cannot show a 2-core speed-up.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
+import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Callable
 
-from tools.sweep.execute import local_cluster, run_batch, run_dask, run_processes
+from tools.sweep.execute import local_cluster, run_batch, run_dask, run_processes, worker_pool
 from tools.sweep.runs import Run, expand
 from tools.sweep.spec import SweepSpec, load_spec
 
@@ -45,7 +49,8 @@ runs = 16
 seed = 1
 "sensor.noise_std" = { uniform = ["0 rad/s", "0.3 rad/s"] }
 """
-DEFAULT_RUNS = 48
+DEFAULT_RUNS = 96
+DEFAULT_ROUNDS = 5
 
 
 def cpu_batch(runs: list[Run], base: Any, metrics: tuple[str, ...], mode: str) -> list[dict[str, Any]]:
@@ -62,85 +67,130 @@ def _wall_cpu(it: Any) -> tuple[float, float]:
     return time.perf_counter() - t0, cpu
 
 
-def measure(spec: SweepSpec, runs: list[Run], rounds: int = 3) -> dict[str, Any]:
-    """Best wall times [s] of the runs per configuration, and the ratios."""
+def _import_run_modules(_: int) -> None:
+    __import__("tools.sim.offline")
+
+
+def _warm(pool: ProcessPoolExecutor, workers: int) -> None:
+    """Every worker of ``pool`` started, the run's modules imported (as in a running sweep)."""
+    list(pool.map(_import_run_modules, range(4 * workers)))
+
+
+def _median(xs: list[float]) -> float:
+    return float(statistics.median(xs))
+
+
+def measure(spec: SweepSpec, runs: list[Run], rounds: int = 5) -> dict[str, Any]:
+    """Wall and CPU times [s] of the runs per configuration, per round, and the ratios.
+
+    The targets are judged on ratios taken within a round, between configurations run one
+    right after the other, and then their median over the rounds: on a shared 2-vCPU
+    machine the neighbours' load drifts over seconds, and a pair measured together sees
+    the same drift, where the best time of each configuration over the whole run does not
+    (two runs of the same 48-run benchmark once gave 0.839 and 1.198). The order of the
+    configurations is reversed every other round, so that a drift in one direction
+    favours none. The pools and the cluster are started and warmed (workers forked, the
+    run's modules imported) before their runs are timed: starting them happens once a
+    sweep and is reported apart."""
     base, metrics, mode = spec.base, spec.metrics, spec.mode
+    # This process's heap (pyarrow, Dask, the spec) stays out of the collector's walks, as
+    # it is out of a worker forked from the fork server: the in-process runs are not slowed
+    # by what the workers do not carry.
+    gc.freeze()
+    pools = {n: worker_pool(n) for n in (1, 2)}
+    t0 = time.perf_counter()
+    for n, pool in pools.items():
+        _warm(pool, n)
+    start = {"processes x1 + x2 start": time.perf_counter() - t0}
+    t0 = time.perf_counter()
+    cluster = local_cluster(2)
+    start["dask x2 start"] = time.perf_counter() - t0
+    from distributed import Client
+
+    client = Client(cluster)
+    client.run(lambda: __import__("tools.sim.offline"))  # the workers' imports, as a warm pool has them
+    address = client.scheduler.address
+
     def in_process() -> Any:  # a generator, so that the timer starts before the runs
         yield cpu_batch(runs, base, metrics, mode)
 
     configs: dict[str, Callable[[], Any]] = {
         "in-process": in_process,
-        "processes x1": lambda: run_processes(runs, base, metrics, mode, 1, task=cpu_batch),
-        "processes x2": lambda: run_processes(runs, base, metrics, mode, 2, task=cpu_batch),
+        "processes x1": lambda: run_processes(runs, base, metrics, mode, 1, task=cpu_batch, pool=pools[1]),
+        "processes x2": lambda: run_processes(runs, base, metrics, mode, 2, task=cpu_batch, pool=pools[2]),
+        "dask x2": lambda: run_dask(runs, base, metrics, mode, 2, address, retries=0, task=cpu_batch),
     }
-    names = [*configs, "dask x2"]
-    best = {k: float("inf") for k in [*names, "dask x2 start"]}
-    cpu = {k: float("inf") for k in names}
-
-    def keep(name: str, wall_cpu: tuple[float, float]) -> None:
-        best[name], cpu[name] = min(best[name], wall_cpu[0]), min(cpu[name], wall_cpu[1])
-
-    for _ in range(rounds):
-        for name, fn in configs.items():
-            keep(name, _wall_cpu(fn()))
-        # The cluster's start (processes spawned, the project imported) apart from its runs.
-        t0 = time.perf_counter()
-        cluster = local_cluster(2)
-        started = time.perf_counter() - t0
-        try:
-            from distributed import Client
-
-            with Client(cluster) as client:
-                client.run(lambda: __import__("tools.sim.offline"))  # the workers' imports, as a warm pool has them
-                best["dask x2 start"] = min(best["dask x2 start"], started)
-                keep("dask x2", _wall_cpu(run_dask(runs, base, metrics, mode, 2, client.scheduler.address,
-                                                   retries=0, task=cpu_batch)))  # fmt: skip
-        finally:
-            cluster.close()
+    wall: dict[str, list[float]] = {k: [] for k in configs}
+    cpu: dict[str, list[float]] = {k: [] for k in configs}
+    try:
+        for r in range(rounds):
+            for name in (list(configs) if r % 2 == 0 else list(reversed(configs))):
+                w, c = _wall_cpu(configs[name]())
+                wall[name].append(w)
+                cpu[name].append(c)
+    finally:
+        client.close()
+        cluster.close()
+        for pool in pools.values():
+            pool.shutdown()
+        gc.unfreeze()
+    per_round = {
+        "parallel_efficiency_processes": [a / (2 * b) for a, b in zip(wall["processes x1"], wall["processes x2"])],
+        "parallel_efficiency_dask": [a / (2 * b) for a, b in zip(wall["processes x1"], wall["dask x2"])],
+        "overhead_per_run_processes": [a / b - 1.0 for a, b in zip(wall["processes x1"], wall["in-process"])],
+        "dask_over_processes_x2": [a / b - 1.0 for a, b in zip(wall["dask x2"], wall["processes x2"])],
+        # Two runs at once cost more CPU each than one alone (shared caches and memory, the
+        # hypervisor): a bound on any executor's efficiency, 1 / (1 + this).
+        "cpu_two_at_once_over_one": [a / b - 1.0 for a, b in zip(cpu["processes x2"], cpu["processes x1"])],
+        "cpu_processes_x1_over_in_process": [a / b - 1.0 for a, b in zip(cpu["processes x1"], cpu["in-process"])],
+    }
     n = len(runs)
-    rate = {k: n / v for k, v in best.items() if k != "dask x2 start"}
+    best = {k: min(v) for k, v in wall.items()}
     return {
         "runs": n,
         "mode": mode,
+        "rounds": rounds,
         "wall_s": best,
-        "runs_per_s": rate,
+        "wall_s_per_round": wall,
+        "cpu_s": {k: min(v) for k, v in cpu.items()},
+        "start_s": start,
+        "runs_per_s": {k: n / v for k, v in best.items()},
         "run_s": best["in-process"] / n,
-        "parallel_efficiency_processes": rate["processes x2"] / (2 * rate["processes x1"]),
-        "parallel_efficiency_dask": rate["dask x2"] / (2 * rate["processes x1"]),
-        "overhead_per_run_processes": best["processes x1"] / best["in-process"] - 1.0,
-        "dask_over_processes_x2": best["dask x2"] / best["processes x2"] - 1.0,
-        "cpu_s": cpu,
-        "cpu_processes_x1_over_in_process": cpu["processes x1"] / cpu["in-process"] - 1.0,
-        "cpu_dask_x2_over_processes_x2": cpu["dask x2"] / cpu["processes x2"] - 1.0,
-        # Two runs at once cost more CPU each than one alone (shared caches and memory, the
-        # hypervisor): a bound on any executor's efficiency, 1 / (1 + this).
-        "cpu_two_at_once_over_one": cpu["processes x2"] / cpu["processes x1"] - 1.0,
+        **{k: _median(v) for k, v in per_round.items()},
+        "per_round": per_round,
         "loadavg_1min": os.getloadavg()[0],
         "cpus": os.cpu_count(),
     }
 
 
 def report(r: dict[str, Any]) -> str:
-    lines = [f"{r['runs']} runs ({r['mode']}), one run {r['run_s'] * 1e3:.0f} ms in-process; "
+    lines = [f"{r['runs']} runs ({r['mode']}) x {r['rounds']} rounds, one run {r['run_s'] * 1e3:.0f} ms in-process; "
              f"load average {r['loadavg_1min']:.2f} on {r['cpus']} CPUs", "",
-             "| executor | wall s | runs/s | runs' CPU s | cores it got (CPU s / wall s) |",
+             "| executor | best wall s | runs/s | runs' CPU s | cores it got (CPU s / wall s) |",
              "|---|---|---|---|---|"]  # fmt: skip
     for k, v in r["runs_per_s"].items():
         lines.append(f"| {k} | {r['wall_s'][k]:.2f} | {v:.2f} | {r['cpu_s'][k]:.2f} | {r['cpu_s'][k] / r['wall_s'][k]:.2f} |")
-    lines.append(f"| dask x2 cluster start (once a sweep) | {r['wall_s']['dask x2 start']:.2f} | | | |")
-    lines += ["",
-              f"parallel efficiency, processes x2 / (2 x processes x1): {r['parallel_efficiency_processes']:.3f} (target >= 0.85)",
-              f"parallel efficiency, dask x2 / (2 x processes x1):      {r['parallel_efficiency_dask']:.3f}",
-              f"executor overhead per run, processes x1 / in-process - 1: {r['overhead_per_run_processes']:+.3f} (target <= 0.05)",
-              f"dask x2 / processes x2 - 1:                             {r['dask_over_processes_x2']:+.3f}",
-              f"CPU of the runs in the workers, processes x1 / in-process - 1: {r['cpu_processes_x1_over_in_process']:+.3f}",
-              f"CPU of the runs in the workers, dask x2 / processes x2 - 1:   {r['cpu_dask_x2_over_processes_x2']:+.3f}",
-              f"CPU per run, two at once / one alone - 1:               {r['cpu_two_at_once_over_one']:+.3f} "
-              f"(bounds the efficiency at {1 / (1 + r['cpu_two_at_once_over_one']):.3f})"]  # fmt: skip
+    for k, v in r["start_s"].items():
+        lines.append(f"| {k} (once a sweep) | {v:.2f} | | | |")
+    pr = r["per_round"]
+
+    def row(key: str, label: str, fmt: str, target: str = "") -> str:
+        vals = " ".join(format(x, fmt) for x in pr[key])
+        return f"{label}: {format(r[key], fmt)} median of rounds [{vals}]{target}"
+
+    lines += ["", "Ratios within each round, median over the rounds:",
+              row("parallel_efficiency_processes", "parallel efficiency, processes x2 / (2 x processes x1)", ".3f",
+                  " (target >= 0.85)"),
+              row("parallel_efficiency_dask", "parallel efficiency, dask x2 / (2 x processes x1)", ".3f"),
+              row("overhead_per_run_processes", "executor overhead per run, processes x1 / in-process - 1", "+.3f",
+                  " (target <= 0.05)"),
+              row("dask_over_processes_x2", "dask x2 / processes x2 - 1", "+.3f"),
+              row("cpu_processes_x1_over_in_process", "CPU of the runs, processes x1 / in-process - 1", "+.3f"),
+              row("cpu_two_at_once_over_one", "CPU per run, two at once / one alone - 1", "+.3f")]  # fmt: skip
     return "\n".join(lines)
 
 
-def benchmark(spec: SweepSpec, out: Path | None, n: int = DEFAULT_RUNS, rounds: int = 3) -> int:
+def benchmark(spec: SweepSpec, out: Path | None, n: int = DEFAULT_RUNS, rounds: int = DEFAULT_ROUNDS) -> int:
     """Measure the first ``n`` runs of the spec; print the table and ratios, write benchmark.json."""
     runs = expand(spec)[:n]
     r = measure(spec, runs, rounds)
@@ -155,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.sweep.benchmark", description=__doc__.splitlines()[0])
     p.add_argument("spec", nargs="?", type=Path, help="a sweep spec (default: full stops on dry, 48 runs)")
     p.add_argument("--runs", type=int, default=DEFAULT_RUNS, help=f"runs measured (default {DEFAULT_RUNS})")
-    p.add_argument("--rounds", type=int, default=3, help="rounds of each configuration; the best counts")
+    p.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS,
+                   help=f"rounds of all configurations (default {DEFAULT_ROUNDS}); ratios are the median over them")
     p.add_argument("--out", type=Path, help="write benchmark.json here")
     args = p.parse_args(argv)
     if args.spec is None:

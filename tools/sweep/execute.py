@@ -119,20 +119,29 @@ def _ignore_sigint() -> None:
 Task = Callable[[list[Run], Document, tuple[str, ...], str], list[Row]]
 
 
+def worker_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` local processes, forked from the fork server (see ``_worker_context``)."""
+    return ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context(), initializer=_ignore_sigint)
+
+
 def run_processes(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str,
-                  workers: int, task: Task = run_batch) -> Iterator[list[Row]]:  # fmt: skip
+                  workers: int, task: Task = run_batch, pool: ProcessPoolExecutor | None = None,
+                  ) -> Iterator[list[Row]]:  # fmt: skip
     """Rows of each batch as it completes, on a pool of ``workers`` local processes
-    (``task``: what runs a batch; the benchmark times it)."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context(), initializer=_ignore_sigint)
+    (``task``: what runs a batch; the benchmark times it; ``pool``: one already started,
+    which is left running, else one for these runs)."""
+    own = pool is None
+    ex = worker_pool(workers) if pool is None else pool
     try:
-        futures = {pool.submit(task, b, base, metrics, mode): b for b in batches(runs, workers)}
+        futures = {ex.submit(task, b, base, metrics, mode): b for b in batches(runs, workers)}
         for f in as_completed(futures):
             try:
                 yield f.result()
             except Exception as exc:  # a worker died (BrokenProcessPool) or the batch could not be sent
                 yield lost_rows(futures[f], metrics, exc)
     finally:  # interrupted: the batches not started are dropped, not run before returning
-        pool.shutdown(wait=True, cancel_futures=True)
+        if own:
+            ex.shutdown(wait=True, cancel_futures=True)
 
 
 def local_cluster(workers: int) -> Any:
