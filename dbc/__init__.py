@@ -23,7 +23,7 @@ from .codec import (
 from .database import DBC_PATH, cycle_time_ms, e2e_data_ids, load_database, send_type
 from .e2e import E2EStatus, P2Checker, Profile2, check_counter, reference_crc
 from .layout import LayoutError
-from .secoc import KeyFileError, SecOC, SecOCStatus, keygen, load_key, wall_clock_us
+from .secoc import KeyFileError, SecOC, SecOCStatus, freshness_clock, keygen, load_key, wall_clock_us
 from .messages import (
     MESSAGE_TYPES,
     BenchCommand,
@@ -78,6 +78,7 @@ __all__ = [
     "keygen",
     "load_key",
     "wall_clock_us",
+    "freshness_clock",
     "BrakeCmd",
     "Codec",
     "E2EStatus",

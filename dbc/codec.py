@@ -274,9 +274,11 @@ class Receiver:
         self._ignored = frozenset(s.frame_id for s in codec.specs) - set(self._entries)
 
     def receive(
-        self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False
+        self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False, now_us: int | None = None
     ) -> Frame | Rejected | None:
-        """Check and decode one received data frame. Never raises.
+        """Check and decode one received data frame. Never raises. ``now_us``: the freshness
+        clock's time at receipt (the nodes' drivers give it: a node reads no clock), else
+        the SecOC clock's now.
 
         Order: identifier, length, E2E CRC, SecOC (authenticator, then freshness), E2E
         counter, ranges. A frame that fails the CRC or SecOC moves neither the counter
@@ -295,9 +297,11 @@ class Receiver:
         if checker is not None and checker.profile.crc(data) != data[0]:
             return Rejected(arbitration_id, Rejection.BAD_CRC, spec.name)
         if auth is not None:
-            clock = self._clock
-            assert clock is not None
-            verdict = auth.check(data, clock())
+            if now_us is None:
+                clock = self._clock
+                assert clock is not None
+                now_us = clock()
+            verdict = auth.check(data, now_us)
             if verdict is not _SECOC_OK:
                 return Rejected(arbitration_id, _REASON_OF_SECOC[verdict], spec.name)
         if checker is not None:

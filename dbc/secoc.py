@@ -264,6 +264,16 @@ class SecOCRx:
         return _OK
 
 
+def _unread() -> int | None:
+    return None
+
+
+def freshness_clock(secoc: SecOC | None) -> Callable[[], int | None]:
+    """What a node's driver reads for the node (which reads no clock) as the SecOC freshness
+    time: the wall clock in us, or, without SecOC, nothing (no clock read per frame)."""
+    return wall_clock_us if secoc is not None else _unread
+
+
 class SecOC:
     """A node's SecOC: the shared key and the freshness clock (injected, so tests can set it).
 

@@ -2,7 +2,7 @@
 
 ``EcuNode.receive(frame, now_s)`` takes one received frame and returns the frames to send
 (``Reaction``). It owns no socket and reads no clock (the way h11 separates protocol from
-I/O), so the process over python-can (``ecu.shell``), the in-process lockstep run and the
+I/O; with SecOC the driver gives the freshness clock's time too, ``wall_us``), so the process over python-can (``ecu.shell``), the in-process lockstep run and the
 tests all drive this same object. Per frame:
 
 * ``VehicleSpeedRef`` is kept for the WheelSpeed of the same period (by seq);
@@ -158,19 +158,20 @@ class EcuNode:
 
     # -- frames in --------------------------------------------------------------------------
 
-    def receive(self, frame: CanFrame, now_s: float) -> Reaction:
-        """One received frame at ``now_s`` (any monotonic clock, seconds)."""
-        ws = self._take(frame, now_s)
-        return _NOTHING if ws is None else self._on_wheel_speed(ws, now_s)
+    def receive(self, frame: CanFrame, now_s: float, wall_us: int | None = None) -> Reaction:
+        """One received frame at ``now_s`` (any monotonic clock, seconds); ``wall_us``: the
+        SecOC freshness clock then (the wall clock in us; None: the SecOC clock's own now)."""
+        ws = self._take(frame, now_s, wall_us)
+        return _NOTHING if ws is None else self._on_wheel_speed(ws, now_s, wall_us)
 
-    def receive_batch(self, frames: list[CanFrame], now_s: float) -> Reaction:
+    def receive_batch(self, frames: list[CanFrame], now_s: float, wall_us: int | None = None) -> Reaction:
         """Everything that was queued, read at ``now_s``: each frame checked and counted in
         order, and only the newest accepted WheelSpeed answered; the older ones are stale
         (their answer would come too late to be any use) and dropped, counted."""
         newest: dbc.WheelSpeed | None = None
         sent_us = 0
         for f in frames:
-            ws = self._take(f, now_s)
+            ws = self._take(f, now_s, wall_us)
             if ws is not None:
                 if newest is not None:
                     self.stale_dropped += 1
@@ -179,9 +180,9 @@ class EcuNode:
         if newest is None:
             return _NOTHING
         self._sent_us = sent_us
-        return self._on_wheel_speed(newest, now_s)
+        return self._on_wheel_speed(newest, now_s, wall_us)
 
-    def _take(self, frame: CanFrame, now_s: float) -> dbc.WheelSpeed | None:
+    def _take(self, frame: CanFrame, now_s: float, wall_us: int | None) -> dbc.WheelSpeed | None:
         """Check one frame and act on all but a WheelSpeed, which is returned to answer."""
         flags = frame.flags
         if flags & ERROR:
@@ -190,7 +191,7 @@ class EcuNode:
         if flags & REMOTE:
             return None
         fid = frame.arbitration_id
-        r = self.rx.receive(fid, frame.data, bool(flags & EXTENDED))
+        r = self.rx.receive(fid, frame.data, bool(flags & EXTENDED), wall_us)
         # The intrusion detection's time: the wall clock in real time, the sequence in lockstep.
         self.ids.frame(fid, frame.data, self._t_last if self.lockstep else now_s, r)
         if r is None:
@@ -245,7 +246,7 @@ class EcuNode:
         self._seq_last = seq
         return self._seq_abs * self.cfg.period_s, gap
 
-    def _on_wheel_speed(self, ws: dbc.WheelSpeed, now_s: float) -> Reaction:
+    def _on_wheel_speed(self, ws: dbc.WheelSpeed, now_s: float, wall_us: int | None) -> Reaction:
         cfg = self.cfg
         self._rx_s = now_s
         if self.node_state is NodeState.IDLE:  # running without a START: real time, fixed from now on
@@ -274,7 +275,7 @@ class EcuNode:
         inp = EcuInput(y, sensor_ok, ws.brake_demand, v_ref, sup.fallback or blind, verdict is not _PREDICT, t)
         self.state, out = self.core.step(self.state, inp)
         fid, data = self.tx.encode(dbc.BrakeCmd(self.tx_counter, _BUS_MODE[out.mode], ws.seq, out.brake_torque_nm,
-                                                   sup.fault_flags))  # fmt: skip
+                                                   sup.fault_flags), wall_us or 0)  # fmt: skip
         frames = [CanFrame(fid, data)]
         self.tx_counter = (self.tx_counter + 1) & 0xF
         self.last_out = out
@@ -285,8 +286,9 @@ class EcuNode:
         self._row = row
         return Reaction(frames, row)
 
-    def answered(self, now_s: float) -> float:
-        """The answer to the last WheelSpeed went out at ``now_s``: its handling time [us]
+    def answered(self, now_s: float, wall_us: int | None = None) -> float:
+        """The answer to the last WheelSpeed went out at ``now_s`` (``wall_us`` on the SecOC
+        freshness clock, None: that clock's own now): its handling time [us]
         (written into its row). In real time a period whose answer took longer than the
         period itself is late: counted, DEADLINE_MISS raised, reported in EcuDiag. With
         SecOC the WheelSpeed's freshness is its send time, so a frame that waited in a
@@ -295,7 +297,8 @@ class EcuNode:
         if not self.lockstep:
             age_s = handle_s
             if self._sent_us and self.secoc is not None:
-                age_s = max(age_s, (self.secoc.clock_us() - self._sent_us) * 1e-6)
+                sent_at = self.secoc.clock_us() if wall_us is None else wall_us
+                age_s = max(age_s, (sent_at - self._sent_us) * 1e-6)
             if age_s > self._deadline_s:
                 self.supervisor.late(self._t_last)
         handle_us = handle_s * 1e6

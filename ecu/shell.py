@@ -37,6 +37,7 @@ class EcuShell:
         self.io = FrameIO(bus)  # on socketcan, the bus's raw socket (dbc/rawcan.py)
         self.recorder: dbc.RowRecorder | None = None
         self.rows: list[list[float]] = []  # kept in memory when there is no recorder (tests)
+        self.wall_us = dbc.freshness_clock(node.secoc)  # read here for the node, which reads no clock
 
     @property
     def stop_requested(self) -> bool:
@@ -49,13 +50,13 @@ class EcuShell:
     def handle(self, frames: list[dbc.CanFrame], now_s: float | None = None) -> bool:
         """Frames read together at ``now_s`` (``perf_counter``; read here when not given): the
         node's answer sent, its row recorded; True for an answered WheelSpeed."""
-        node = self.node
-        reaction = node.receive_batch(frames, time.perf_counter() if now_s is None else now_s)
+        node, wall = self.node, self.wall_us
+        reaction = node.receive_batch(frames, time.perf_counter() if now_s is None else now_s, wall())
         if reaction.frames:
             self.io.send_all(reaction.frames)
         row = reaction.row
         if row is not None:
-            node.answered(time.perf_counter())
+            node.answered(time.perf_counter(), wall())
             (self.recorder.append if self.recorder is not None else self.rows.append)(row)
             return True
         return False

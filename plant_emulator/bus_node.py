@@ -128,12 +128,13 @@ class PlantNode:
 
     # -- frames in --------------------------------------------------------------------------
 
-    def receive(self, frame: CanFrame) -> None:
-        """One received frame: a BrakeCmd becomes the newest command; STOP or RESET ends the run."""
+    def receive(self, frame: CanFrame, wall_us: int | None = None) -> None:
+        """One received frame: a BrakeCmd becomes the newest command; STOP or RESET ends the
+        run. ``wall_us``: the SecOC freshness clock at receipt (None: that clock's own now)."""
         if frame.flags & (ERROR | REMOTE):
             return
         fid = frame.arbitration_id
-        r = self.rx.receive(fid, frame.data, bool(frame.flags & EXTENDED))
+        r = self.rx.receive(fid, frame.data, bool(frame.flags & EXTENDED), wall_us)
         self.ids.frame(fid, frame.data, self._t_s, r)
         if r is None:
             return

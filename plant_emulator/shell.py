@@ -37,14 +37,14 @@ class PlantShell:
         self.io = FrameIO(bus)  # on socketcan, the bus's raw socket (dbc/rawcan.py)
         self.recorder: dbc.RowRecorder | None = None
         self.rows: list[list[float]] = []  # kept in memory when there is no recorder (tests)
-        self.stops = 0
+        self.wall_us, self.stops = dbc.freshness_clock(node.secoc), 0  # the node reads no clock: we do
 
     def wait_start(self, timeout_s: float) -> bool:
         """Wait for BenchControl START (the bench's go); False on STOP or timeout."""
         node, deadline = self.node, time.monotonic() + timeout_s
         while not node.started and not node.stop_requested and (left := deadline - time.monotonic()) > 0:
             if (f := self.io.recv(min(left, 0.1))) is not None:
-                node.receive(f)
+                node.receive(f, self.wall_us())
         return node.started and not node.stop_requested
 
     def _await(self, seq: int, deadline: float, drain: bool) -> None:
@@ -53,9 +53,9 @@ class PlantShell:
         node, io = self.node, self.io
         while not node.stop_requested and node.answer(seq) is None and (left := deadline - time.monotonic()) > 0:
             if (f := io.recv(left)) is not None:
-                node.receive(f)
+                node.receive(f, self.wall_us())
         while drain and not node.stop_requested and (f := io.recv(0.0)) is not None:
-            node.receive(f)
+            node.receive(f, self.wall_us())
 
     def _sleep_until(self, t: float) -> None:
         if (left := t - time.monotonic()) > SPIN_S:
@@ -82,7 +82,7 @@ class PlantShell:
                 self._await(seq, deadline, drain=True)
                 cmd, late = node.command(seq, behind=time.monotonic() > deadline + period_s)
             else:
-                seq, frames = node.period(k, base + k)
+                seq, frames = node.period(k, base + k, dbc.wall_clock_us())
                 io.send_all(frames)
                 self._await(seq, time.monotonic() + node.wait_s(self.cmd_timeout_s), drain=False)
                 cmd, late = node.command(seq)
@@ -107,7 +107,7 @@ class PlantShell:
             pause_until = time.monotonic() + SOAK_PAUSE_PERIODS * node.cfg.period_s
             while (left := pause_until - time.monotonic()) > 0 and not node.stop_requested:
                 if (f := self.io.recv(left)) is not None:
-                    node.receive(f)
+                    node.receive(f, self.wall_us())
 
     def record_to(self, path: Path) -> None:
         """Append the ground truth of every period to ``path`` as it is computed."""

@@ -269,3 +269,15 @@ def test_random_cangen_traffic_never_ends_a_run(doc, reference) -> None:
     _assert_same_stop(clean, attacked)
     assert attacked.ecu is not None and not attacked.ecu.stop_requested and not attacked.plant.stop_requested
     assert sum(attacked.ecu.rejections.values()) > 0
+
+
+def test_the_nodes_read_no_clock_their_driver_gives_the_freshness_time() -> None:
+    """Sans I/O: with SecOC on, the in-process driver gives both nodes the freshness time, so
+    a SecOC clock that fails when read is never read, and every frame is still accepted."""
+
+    def no_clock() -> int:
+        raise AssertionError("a node read the SecOC clock")
+
+    run = run_lockstep(load("dry"), max_periods=200, secoc=SecOC(os.urandom(16), no_clock))
+    assert run.periods == 200 and run.ecu is not None
+    assert run.ecu.handled == 200 and not run.ecu.rejections and not run.plant.counters.rejections

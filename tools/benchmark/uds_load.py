@@ -2,13 +2,14 @@
 
 The same driver and measurement as (c) (``roundtrip``), in rounds, with a tester process
 beside ``abs-ecu`` on the same bus (``python -m tools.benchmark.uds_load``: udsoncan's
-client, can-isotp's user-space stack): first connected but idle, then reading DID 0x0110
-(the live record, 10 bytes: a first frame, a flow control and a consecutive frame) every
-10 ms, in turn, so that both see the same stretch of the machine's load. The idle tester
-keeps the rest equal: on the hub every client costs the hub a copy of every frame, which
-slows every round trip whatever the ECU does. The tester runs at nice 10: a workshop
-tester is another computer, and on a shared 2-core machine its own CPU time would otherwise
-be taken from the ECU's process, which is not what this measures. The target: the ECU's
+client over the kernel's ISO-TP socket where vcan0 has it, else can-isotp's user-space
+stack): connected but idle, and reading DID 0x0110 (the live record, 10 bytes: a first
+frame, a flow control and a consecutive frame) every 10 ms, in turn, the order reversed
+every other round, so that both see the same stretch of the machine's load. The idle
+tester keeps the rest equal: on the hub every client costs the hub a copy of every frame,
+which slows every round trip whatever the ECU does. The tester runs at nice 19: a
+workshop tester is another computer, and on a shared 2-core machine its own CPU time
+would otherwise be taken from the ECU's process, which is not what this measures. The target: the ECU's
 reaction p99 with the tester within 10 % of the p99 without it (``ecu.shell`` services
 diagnostics only between control frames). The tester's own figures (reads, failures,
 request-to-response times) come back in its last output line.
@@ -55,7 +56,9 @@ def measure(transport: Transport, inputs: OfflineInputs, frames: int, rounds: in
         n = frames // rounds + (r < frames % rounds)
         periods = request_messages(inputs, WARMUP + n)
         tag = f"-{r + 1}"
-        for name, beside in (("alone", poller_argv(python, i, ch, idle=True)), ("polled", poller_argv(python, i, ch))):
+        order = (("alone", poller_argv(python, i, ch, idle=True)), ("polled", poller_argv(python, i, ch)))
+        # Reversed every other round: a load drifting over the run favours neither.
+        for name, beside in order if r % 2 == 0 else order[::-1]:
             log(f"bench: uds:{name} (round {r + 1}/{rounds}) ...")
             part = measure_peer("ecu", f"abs-ecu, {name}", ecu, transport, periods, out, tag=f"-{name}{tag}",
                                 beside=beside)  # fmt: skip
@@ -102,9 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         stop = True
 
     signal.signal(signal.SIGTERM, on_term)
-    os.nice(10)
+    os.nice(19)
     reads, negative, failures, first_failure, latency_ms = 0, 0, 0, "", []
-    with connect(args.interface, args.channel, user_space=True) as client:
+    with connect(args.interface, args.channel) as client:  # the kernel's ISO-TP where it has one
         print(f"uds tester: ready on {args.interface} {args.channel}", flush=True)
         t_next = time.monotonic()
         while not stop and args.idle:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import dbc
 from dbc import CanFrame, SecOC
 from dbc.record import names
 from ecu import record as ecu_record
@@ -60,22 +61,23 @@ class InProcessRun:
 Attacker = Callable[[int, list[CanFrame]], tuple[list[CanFrame], list[CanFrame]]]
 
 
-def _to_ecu(ecu: EcuNode | None, frames: list[CanFrame], plant: PlantNode, rows: list,
+def _to_ecu(ecu: EcuNode | None, frames: list[CanFrame], plant: PlantNode, rows: list, wall_us: int,
             seen: list[CanFrame] | None = None) -> None:  # fmt: skip
-    """Hand the plant's frames to the ECU (if it runs) and its answers back to the plant."""
+    """Hand the plant's frames to the ECU (if it runs) and its answers back to the plant;
+    ``wall_us``: the period's time on the SecOC freshness clock, the same for both nodes."""
     if seen is not None:
         seen.extend(frames)
     if ecu is None:
         return
     clock = time.perf_counter
     for f in frames:
-        reaction = ecu.receive(f, clock())
+        reaction = ecu.receive(f, clock(), wall_us)
         for g in reaction.frames:
-            plant.receive(g)
+            plant.receive(g, wall_us)
         if seen is not None:
             seen.extend(reaction.frames)
         if reaction.row is not None:
-            ecu.answered(clock())
+            ecu.answered(clock(), wall_us)
             rows.append(reaction.row)
 
 
@@ -114,6 +116,9 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
     # loop's time here); reference counting frees everything else as it goes.
     collecting = gc.isenabled()
     gc.disable()
+    # The SecOC freshness clock of the run: the period's time from the wall clock at the
+    # start, one value per period for both nodes (the nodes read no clock).
+    w0_us, t_us = dbc.wall_clock_us(), round(run.period_s * 1e6)
     try:
         t0 = time.perf_counter()
         for k in range(n):
@@ -128,17 +133,18 @@ def run_lockstep(doc: Document, *, seed: int = 0, max_periods: int | None = None
                 ecu = fresh_ecu()  # restarted: a fresh process knows nothing
                 restarts += 1
             seen: list[CanFrame] | None = None if attacker is None else []
-            seq, frames = plant.period(k)
-            _to_ecu(ecu, frames, plant, ecu_rows, seen)
+            wall_us = w0_us + k * t_us
+            seq, frames = plant.period(k, send_us=wall_us)
+            _to_ecu(ecu, frames, plant, ecu_rows, wall_us, seen)
             if attacker is not None and seen is not None:
                 to_ecu, to_plant = attacker(k, seen)
                 for f in to_plant:
-                    plant.receive(f)
-                _to_ecu(ecu, to_ecu, plant, ecu_rows)
+                    plant.receive(f, wall_us)
+                _to_ecu(ecu, to_ecu, plant, ecu_rows, wall_us)
             cmd, late = plant.command(seq)
             end = plant.end_period(k, seq, cmd, late)
             plant_rows.append(end.row)
-            _to_ecu(ecu, end.frames, plant, ecu_rows)
+            _to_ecu(ecu, end.frames, plant, ecu_rows, wall_us)
             if not end.running:
                 break
         wall = time.perf_counter() - t0
