@@ -300,3 +300,17 @@ def test_a_dead_worker_gives_error_rows_and_resume_runs_them_again(tmp_path, mon
     assert sweep(tmp_path / "spec.toml", "--out", out, "--runs", "1", "--resume", "--workers", "1") == 0
     after = pd.read_parquet(out / RESULTS)
     assert ran == [[1]] and after.loc[1, "status"] == "ok" and after.loc[2, "error"] == "ScenarioError: kept"
+
+
+def test_the_benchmark_pairs_its_ratios_within_rounds(tmp_path):
+    """The plumbing of ``tools.sweep.benchmark`` (its figures are for the benchmark itself):
+    every configuration timed once a round, each ratio per round, the reported one their median."""
+    from tools.sweep.benchmark import measure, report
+
+    spec = load_spec(write(tmp_path, SMALL), runs=1)
+    r = measure(spec, expand(spec)[:2], rounds=3)
+    assert set(r["wall_s_per_round"]) == {"in-process", "processes x1", "processes x2", "dask x2"}
+    assert all(len(v) == 3 and min(v) > 0 for v in r["wall_s_per_round"].values())
+    for key in ("parallel_efficiency_processes", "overhead_per_run_processes", "parallel_efficiency_dask"):
+        assert len(r["per_round"][key]) == 3 and r[key] == sorted(r["per_round"][key])[1]
+    assert "target >= 0.85" in report(r)

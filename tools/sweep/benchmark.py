@@ -45,7 +45,7 @@ metrics = ["stopped", "stop_ratio", "max_lock_s_above_15kmh", "slip_rms"]
 [grid]
 "vehicle.M_v" = ["1200 kg", "1500 kg", "1950 kg"]
 [monte_carlo]
-runs = 16
+runs = 32
 seed = 1
 "sensor.noise_std" = { uniform = ["0 rad/s", "0.3 rad/s"] }
 """
@@ -203,7 +203,7 @@ def benchmark(spec: SweepSpec, out: Path | None, n: int = DEFAULT_RUNS, rounds: 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.sweep.benchmark", description=__doc__.splitlines()[0])
-    p.add_argument("spec", nargs="?", type=Path, help="a sweep spec (default: full stops on dry, 48 runs)")
+    p.add_argument("spec", nargs="?", type=Path, help="a sweep spec (default: full stops on dry, 96 runs)")
     p.add_argument("--runs", type=int, default=DEFAULT_RUNS, help=f"runs measured (default {DEFAULT_RUNS})")
     p.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS,
                    help=f"rounds of all configurations (default {DEFAULT_ROUNDS}); ratios are the median over them")
