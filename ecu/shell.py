@@ -10,7 +10,9 @@ node's record file (``record_to``) or, without one, to ``rows`` in memory.
 
 Diagnostics (``ecu.uds``) never delay the control path: their ISO-TP frames are only
 queued on receipt, and the UDS server runs right after a BrakeCmd went out (the next
-WheelSpeed is a period away) or when no WheelSpeed came for a period.
+WheelSpeed is a period away) or, when no WheelSpeed is answered, every ``UDS_IDLE_S``
+(far inside the tester's P2 of 50 ms; not every period, which would put it exactly where
+the next WheelSpeed of a slow loop arrives).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from . import record
 from .bus_node import EcuNode
 
 DRAIN_MAX = 256  # frames read in one go; a backlog longer than that is taken in several
+UDS_IDLE_S = 5e-3  # the UDS server's interval while no WheelSpeed is answered
 
 
 class EcuShell:
@@ -65,14 +68,17 @@ class EcuShell:
         """Handle frames until STOP, a signal, or ``max_idle_s`` without any frame."""
         node, io, uds = self.node, self.io, self.node.uds
         uds_id = uds.rx_id
-        period_s, timeout_s = node.cfg.period_s, node.timeout_s
+        timeout_s = node.timeout_s
         # One clock, read once per wake-up: inside the TCG guest (HPET) a read costs 6 us.
         clock = time.perf_counter
-        last_s = idle_since = answered_s = clock()  # last frame, last answered WheelSpeed
+        last_s = idle_since = answered_s = serviced_s = clock()  # last frame, answered WheelSpeed, UDS run
         while not node.stop_requested:
             busy = uds.busy
-            wait = last_s + timeout_s - clock()
-            f = io.recv(max(0.0, min(wait, period_s) if busy else wait))
+            t = clock()
+            wait = last_s + timeout_s - t
+            if busy:
+                wait = min(wait, max(answered_s, serviced_s) + UDS_IDLE_S - t)
+            f = io.recv(max(0.0, wait))
             now = clock()
             if f is not None:
                 batch = [f]
@@ -89,8 +95,9 @@ class EcuShell:
                 last_s = now
                 if max_idle_s is not None and now - idle_since > max_idle_s:
                     break
-            if (busy or uds.busy) and (answered_s == now or now - answered_s >= period_s):
+            if (busy or uds.busy) and (answered_s == now or now - max(answered_s, serviced_s) >= UDS_IDLE_S):
                 io.send_all(uds.service(now))
+                serviced_s = now
 
     def record_to(self, path: Path) -> None:
         """Append the node's row of every period to ``path`` (``dbc.RowRecorder``)."""
