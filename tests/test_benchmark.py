@@ -227,3 +227,26 @@ def test_the_uds_target_compares_polled_with_idle_p99():
         verdicts = {t["target"]: t["pass"] for t in table.targets(doc(ratio), table.headline(doc(ratio)))}
         assert verdicts["ECU reaction p99 with a UDS tester polling every 10 ms"] is ok
 
+
+
+def test_uds_load_classes_each_answer_by_the_testers_traffic_near_it(tmp_path):
+    """The UDS stage's classes: an answered WheelSpeed with a UDS frame within 2 polls is
+    polled, one with none within 5 polls is idle, one between is left out."""
+    from tools.benchmark import uds_load
+
+    ws_id, cmd_id = dbc.frame_id(dbc.WheelSpeed), dbc.frame_id(dbc.BrakeCmd)
+    msgs, t = [], 1000.0
+    for k, uds_at in enumerate((None, None, 0.005, 0.015, 0.040, None)):
+        data = bytes([0, 0, k & 0xFF, k >> 8]) + bytes(4)
+        msgs.append(can.Message(timestamp=t, arbitration_id=ws_id, data=data, is_extended_id=False))
+        msgs.append(can.Message(timestamp=t + 0.001 * (k + 1), arbitration_id=cmd_id, data=data, is_extended_id=False))
+        if uds_at is not None:
+            msgs.append(can.Message(timestamp=t + uds_at, arbitration_id=0x7E0, data=bytes(8), is_extended_id=False))
+        t += 0.1
+    path = tmp_path / "cap.log"
+    with can.CanutilsLogWriter(str(path), channel="vcan0") as w:
+        for m in sorted(msgs, key=lambda m: m.timestamp):
+            w.on_message_received(m)
+    polled, idle = uds_load.classify(path, warmup=0)
+    assert sorted(np.rint(polled / 1000).astype(int).tolist()) == [3, 4]  # UDS 5 and 15 ms away
+    assert sorted(np.rint(idle / 1000).astype(int).tolist()) == [1, 2, 6]  # the 40 ms one is left out

@@ -55,6 +55,11 @@ WARMUP = 50
 SETTLE_S = 0.2  # after the last answer, before the sniffer stops: its last frames arrive
 
 
+def seq_of_columns(data: np.ndarray) -> np.ndarray:
+    """``seq_of`` for a capture's payload columns (one row a frame)."""
+    return data[:, 2].astype(np.int64) | (data[:, 3].astype(np.int64) << 8)
+
+
 def seq_of(data: bytes | bytearray) -> int:
     """The 16-bit seq in bytes 2..3 (Intel), as WheelSpeed_Seq and BrakeCmd_Seq carry it."""
     return data[2] | (data[3] << 8)
@@ -69,6 +74,7 @@ class Pairs:
     extra_answers: int  # answers beyond the first for one request
     unknown_answers: int  # answers to a seq not requested (or already superseded)
     reaction_us: np.ndarray  # per answered request, in order
+    request_t_us: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))  # their receive times
 
     @property
     def unanswered(self) -> int:
@@ -94,7 +100,7 @@ def pair_by_seq(t_us: np.ndarray, ids: np.ndarray, seq: np.ndarray, *, skip: int
     ok = ans >= 0
     reaction = (np.asarray(t_us)[ans[ok]] - np.asarray(t_us)[req[ok]]).astype(np.float64)
     extra = int(np.count_nonzero(known)) - len(answered_reqs)
-    return Pairs(len(req), int(ok.sum()), extra, int(np.count_nonzero(~known)), reaction)
+    return Pairs(len(req), int(ok.sum()), extra, int(np.count_nonzero(~known)), reaction, np.asarray(t_us)[req[ok]])
 
 
 def request_messages(inputs: OfflineInputs, n: int) -> list[tuple[can.Message, can.Message]]:
@@ -225,8 +231,7 @@ def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, pe
     if status not in (0, -15):
         notes.append(f"{peer} exited with status {status}: {node.last_line()}")
     cap = read_capture(path)
-    seq = (cap.data[:, 2].astype(np.int64) | (cap.data[:, 3].astype(np.int64) << 8))
-    pairs = pair_by_seq(cap.t_us, cap.arbitration_id, seq, skip=warmup)
+    pairs = pair_by_seq(cap.t_us, cap.arbitration_id, seq_of_columns(cap.data), skip=warmup)
     return RoundTrip(peer, what, len(periods) - warmup, ReactionStats.of(pairs.reaction_us), pairs.requests, pairs.answered,
                      pairs.unanswered, pairs.extra_answers, pairs.unknown_answers, stats.timeouts, stats.wall_s,
                      start_s, [str(path)], 1, notes, pairs.reaction_us)  # fmt: skip

@@ -112,7 +112,7 @@ def run(out: Path, transport: Transport, *, sizes: Sizes | None = None, stages: 
             rec.results["frame_profile"] = p.to_dict() if p else None
         if "uds" in stages:
             inputs = offline_inputs(load(ecu_reaction.SCENARIO))
-            rec.results["uds"] = rec.run("uds", lambda: uds_load.measure(transport, inputs, frames, max(2, sizes.rounds), python,
+            rec.results["uds"] = rec.run("uds", lambda: uds_load.measure(transport, inputs, frames, sizes.rounds, python,
                                                                          out / "uds", rec.log))  # fmt: skip
         if "jitter" in stages:
             _jitter(rec, out, transport, python)

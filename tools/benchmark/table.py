@@ -143,9 +143,9 @@ def table(doc: dict[str, Any]) -> str:
         t = u["tester"]
         lines += ["| abs-ecu reaction [us], UDS | n | p50 | p90 | p99 | p99.9 | max | unanswered |",
                   "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
-        for key, label in (("alone", "tester connected, idle"), ("polled", f"tester reading DID {u['did']} every {u['poll_s'] * 1e3:g} ms")):
+        for key in ("alone", "polled"):
             r, st = u[key], u[key]["stats"]
-            lines.append(f"| {label} | {st['n']} | {_fmt(st['p50_us'])} | {_fmt(st['p90_us'])} | {_fmt(st['p99_us'])} | "
+            lines.append(f"| {r['what']} | {st['n']} | {_fmt(st['p50_us'])} | {_fmt(st['p90_us'])} | {_fmt(st['p99_us'])} | "
                          f"{_fmt(st['p999_us'])} | {_fmt(st['max_us'])} | {r['unanswered']} |")  # fmt: skip
         lines += ["", f"UDS tester: {t['reads']} reads, {t['negative']} negative, {t['failures']} failed, request to "
                       f"response p50 {_fmt(t['latency_p50_ms'], '.1f')} ms, p99 {_fmt(t['latency_p99_ms'], '.1f')} ms; "

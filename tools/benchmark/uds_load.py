@@ -1,18 +1,21 @@
 """(g) Diagnostics beside control: the ECU's reaction time with and without a UDS tester.
 
-The same driver and measurement as (c) (``roundtrip``), in rounds, with a tester process
-beside ``abs-ecu`` on the same bus (``python -m tools.benchmark.uds_load``: udsoncan's
-client over the kernel's ISO-TP socket where vcan0 has it, else can-isotp's user-space
-stack): connected but idle, and reading DID 0x0110 (the live record, 10 bytes: a first
-frame, a flow control and a consecutive frame) every 10 ms, in turn, the order reversed
-every other round, so that both see the same stretch of the machine's load. The idle
-tester keeps the rest equal: on the hub every client costs the hub a copy of every frame,
-which slows every round trip whatever the ECU does. The tester runs at nice 19: a
-workshop tester is another computer, and on a shared 2-core machine its own CPU time
-would otherwise be taken from the ECU's process, which is not what this measures. The target: the ECU's
-reaction p99 with the tester within 10 % of the p99 without it (``ecu.shell`` services
-diagnostics only between control frames). The tester's own figures (reads, failures,
-request-to-response times) come back in its last output line.
+The same driver and measurement as (c) (``roundtrip``), with a tester process beside
+``abs-ecu`` on the same bus (``python -m tools.benchmark.uds_load``: udsoncan's client over
+the kernel's ISO-TP socket where vcan0 has it, else can-isotp's user-space stack) that
+alternates ``PHASE_S`` of reading DID 0x0110 (the live record, 10 bytes: a first frame, a
+flow control and a consecutive frame) every 10 ms with ``PHASE_S`` of silence. Each answered
+WheelSpeed is then classed by the capture: polled when a UDS frame (request or response)
+lies within ``2 POLL_S`` of it, idle when none lies within ``5 POLL_S``; the few at a
+phase's edge are left out. Both classes come from the same ECU process, driver, sniffer and
+stretch of time, interleaved a quarter second at a time, so a load that drifts over the run
+or differs between process starts (inside the TCG guest by up to 2x between boots) moves
+both alike; two separate runs, one idle and one polled, measured mostly that. The tester
+runs at nice 19: a workshop tester is another computer, and on a shared 2-core machine its
+own CPU time would otherwise be taken from the ECU's process, which is not what this
+measures. The target: the ECU's reaction p99 in the polled phases within 10 % of the p99 in
+the idle ones (``ecu.shell`` services diagnostics only after an answer). The tester's own
+figures (reads, failures, request-to-response times) come back in its last output line.
 """
 
 from __future__ import annotations
@@ -23,20 +26,26 @@ import os
 import signal
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import dbc
+from tools.analysis.capture_log import read_capture
+from tools.analysis.timing import ReactionStats
 from tools.rig.transport import Transport
 
 from . import ecu_reaction
 from .inputs import OfflineInputs
-from .roundtrip import WARMUP, RoundTrip, measure_peer, request_messages
+from .roundtrip import WARMUP, RoundTrip, measure_peer, pair_by_seq, request_messages, seq_of_columns
 
 POLL_S = 0.010
+PHASE_S = 0.25  # the tester's polling and silent phases
 DID = 0x0110
 P99_RATIO_MAX = 1.10
+UDS_IDS = (dbc.frame_id(dbc.UdsRequest), dbc.frame_id(dbc.UdsResponse))
 
 
 def poller_argv(python: str, interface: str, channel: str, idle: bool = False) -> list[str]:
@@ -44,31 +53,49 @@ def poller_argv(python: str, interface: str, channel: str, idle: bool = False) -
             *(["--idle"] if idle else [])]  # fmt: skip
 
 
+def classify(capture: Path, warmup: int) -> tuple[np.ndarray, np.ndarray]:
+    """The reaction times [us] of the answered WheelSpeeds in the capture, split into those
+    near the tester's traffic (polled) and those far from it (idle); see the module doc."""
+    cap = read_capture(capture)
+    pairs = pair_by_seq(cap.t_us, cap.arbitration_id, seq_of_columns(cap.data), skip=warmup)
+    uds_t = np.sort(cap.t_us[np.isin(cap.arbitration_id, UDS_IDS)])
+    t = pairs.request_t_us
+    if len(uds_t) == 0:
+        return np.empty(0), pairs.reaction_us
+    j, last = np.searchsorted(uds_t, t), len(uds_t) - 1
+    nearest = np.minimum(np.abs(t - uds_t[np.clip(j - 1, 0, last)]), np.abs(uds_t[np.clip(j, 0, last)] - t))
+    return pairs.reaction_us[nearest <= 2 * POLL_S * 1e6], pairs.reaction_us[nearest >= 5 * POLL_S * 1e6]
+
+
+def _part(what: str, reaction_us: np.ndarray, unanswered: int) -> dict[str, Any]:
+    return {"what": what, "stats": asdict(ReactionStats.of(reaction_us)), "unanswered": unanswered}
+
+
 def measure(transport: Transport, inputs: OfflineInputs, frames: int, rounds: int, python: str, out: Path,
             log: Any = print) -> dict[str, Any]:  # fmt: skip
-    """Rounds of (ECU alone, ECU with the tester); both merged, the tester's figures, the ratio."""
+    """Rounds of the ECU with the phased tester beside it; the idle and polled classes, the tester's figures, the ratio."""
     i, ch = transport.interface, transport.channel
     ecu = ecu_reaction.argv(python, i, ch)
     rounds = max(1, min(rounds, frames))
-    parts: dict[str, list[RoundTrip]] = {"alone": [], "polled": []}
-    tester: list[dict[str, Any]] = []
+    parts: list[RoundTrip] = []
+    polled, idle, tester = [], [], []
     for r in range(rounds):
         n = frames // rounds + (r < frames % rounds)
-        periods = request_messages(inputs, WARMUP + n)
-        tag = f"-{r + 1}"
-        order = (("alone", poller_argv(python, i, ch, idle=True)), ("polled", poller_argv(python, i, ch)))
-        # Reversed every other round: a load drifting over the run favours neither.
-        for name, beside in order if r % 2 == 0 else order[::-1]:
-            log(f"bench: uds:{name} (round {r + 1}/{rounds}) ...")
-            part = measure_peer("ecu", f"abs-ecu, {name}", ecu, transport, periods, out, tag=f"-{name}{tag}",
-                                beside=beside)  # fmt: skip
-            parts[name].append(part)
-            if name == "polled":
-                tester.append(_tester_result(out / f"ecu-{name}{tag}-beside.txt"))
-    alone, polled = (RoundTrip.merge(parts[k]) for k in ("alone", "polled"))
-    ratio = polled.stats.p99_us / alone.stats.p99_us if alone.stats.p99_us else None
-    return {"alone": alone.to_dict(), "polled": polled.to_dict(), "tester": _pool(tester),
-            "p99_ratio": ratio, "poll_s": POLL_S, "did": f"0x{DID:04X}"}  # fmt: skip
+        log(f"bench: uds (round {r + 1}/{rounds}) ...")
+        part = measure_peer("ecu", "abs-ecu beside a UDS tester", ecu, transport, request_messages(inputs, WARMUP + n),
+                            out, tag=f"-uds-{r + 1}", beside=poller_argv(python, i, ch))  # fmt: skip
+        parts.append(part)
+        p, q = classify(Path(part.captures[0]), WARMUP)
+        polled.append(p)
+        idle.append(q)
+        tester.append(_tester_result(out / f"ecu-uds-{r + 1}-beside.txt"))
+    pooled, quiet = np.concatenate(polled), np.concatenate(idle)
+    merged = RoundTrip.merge(parts)
+    a, b = ReactionStats.of(quiet).p99_us, ReactionStats.of(pooled).p99_us
+    return {"alone": _part("tester silent (its idle phases)", quiet, merged.unanswered),
+            "polled": _part(f"tester reading DID 0x{DID:04X} every {POLL_S * 1e3:g} ms", pooled, merged.unanswered),
+            "all": merged.to_dict(), "tester": _pool(tester), "p99_ratio": b / a if a and b else None,
+            "poll_s": POLL_S, "phase_s": PHASE_S, "did": f"0x{DID:04X}"}  # fmt: skip
 
 
 def _tester_result(path: Path) -> dict[str, Any]:
@@ -88,7 +115,7 @@ def _pool(results: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The tester: ReadDataByIdentifier every ``POLL_S`` until SIGTERM; a JSON line at the end."""
+    """The tester: ReadDataByIdentifier every ``POLL_S`` in every other ``PHASE_S`` until SIGTERM; a JSON line at the end."""
     p = argparse.ArgumentParser(description=main.__doc__)
     p.add_argument("--interface", required=True)
     p.add_argument("--channel", required=True)
@@ -109,11 +136,18 @@ def main(argv: list[str] | None = None) -> int:
     reads, negative, failures, first_failure, latency_ms = 0, 0, 0, "", []
     with connect(args.interface, args.channel) as client:  # the kernel's ISO-TP where it has one
         print(f"uds tester: ready on {args.interface} {args.channel}", flush=True)
-        t_next = time.monotonic()
+        t_next = phase_end = time.monotonic()
+        polling = False
         while not stop and args.idle:
             time.sleep(0.05)
         while not stop:
             t0 = time.monotonic()
+            if t0 >= phase_end:  # polling and silence in turn (see the module doc)
+                polling, phase_end = not polling, t0 + PHASE_S
+            if not polling:
+                time.sleep(min(POLL_S, max(0.0, phase_end - t0)))
+                t_next = time.monotonic()
+                continue
             try:
                 client.read_data_by_identifier(DID)
                 reads += 1
