@@ -92,6 +92,55 @@ def test_request_messages_are_valid_frames_with_incrementing_seq_and_counter(fig
         assert a.seq == b.seq == k and a.counter == b.counter == k & 15
 
 
+# --- the authenticated driver -------------------------------------------------------------
+
+
+def test_secured_periods_are_authenticated_when_taken_and_the_ecu_accepts_them(tmp_path, fig5_inputs):
+    from tools.benchmark.secured import SecuredPeriods
+
+    dbc.keygen(tmp_path / "k")
+    now = [1_000_000_000_000]
+    periods = SecuredPeriods(fig5_inputs, 30, tmp_path / "k", clock_us=lambda: now[0])
+    rx = dbc.get_codec().receiver(accept=(dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl),
+                                  secoc=dbc.SecOC(dbc.load_key(tmp_path / "k"), lambda: now[0]))  # fmt: skip
+    now[0] += 5_000_000  # made long after construction: each frame's freshness is when it is taken
+    assert isinstance(rx.receive_message(periods.start()), dbc.BenchControl)
+    assert len(periods) == 30
+    for k, (vsr, ws) in enumerate(periods):
+        now[0] += 2000
+        a, b = rx.receive_message(vsr), rx.receive_message(ws)
+        assert isinstance(a, dbc.VehicleSpeedRef) and isinstance(b, dbc.WheelSpeed) and a.seq == b.seq == k
+        assert rx.freshness(dbc.WheelSpeed) == now[0] - 2000
+    # the list made ahead has no authenticator: refused by a node with the key
+    vsr, ws = roundtrip.request_messages(fig5_inputs, 1)[0]
+    assert rx.receive_message(ws).reason is dbc.Rejection.BAD_MAC
+    # taken again (a replay of the same period) is a new freshness, not a replay
+    assert isinstance(rx.receive_message(periods[0][1]), dbc.Rejected)  # seq 0 after seq 29: the E2E counter says no
+
+
+def test_the_cross_check_names_brake_cmds_that_do_not_verify(tmp_path):
+    from tools.benchmark import ecu_reaction
+
+    dbc.keygen(tmp_path / "k")
+    dbc.keygen(tmp_path / "other")
+    t0 = 1_800_000_000.0
+    good = dbc.get_codec().transmitter(dbc.SecOC(dbc.load_key(tmp_path / "k"), lambda: int(t0 * 1e6)))
+    forged = dbc.get_codec().transmitter(dbc.SecOC(dbc.load_key(tmp_path / "other"), lambda: int(t0 * 1e6)))
+    msgs = []
+    for k, (ctr, tx) in enumerate(((0, good), (1, good), (2, forged), (2, good), (3, good))):  # a forgery slipped in
+        m = dbc.to_message(*tx.encode(dbc.BrakeCmd(ctr, dbc.EcuMode.ABS_ACTIVE, ctr, 100.0, dbc.FaultFlag.NONE),
+                                      int((t0 + k * 1e-3) * 1e6)))  # fmt: skip
+        m.timestamp, m.channel = t0 + k * 1e-3 + 1e-4, "vcan0"
+        msgs.append(m)
+    path = tmp_path / "c.log"
+    with can.CanutilsLogWriter(str(path)) as w:
+        for m in msgs:
+            w.on_message_received(m)
+    answers, refused = ecu_reaction.authentic_answers(path, tmp_path / "k")
+    assert answers == 5 and refused == {"BAD_MAC": 1}
+    assert ecu_reaction.authentic_answers(path, tmp_path / "other")[1]["BAD_MAC"] == 4
+
+
 # --- the naive echo -----------------------------------------------------------------------
 
 
@@ -161,7 +210,8 @@ def test_targets_without_both_figures_are_not_checked():
     verdicts = {t["target"]: t["pass"] for t in table.targets(doc, h)}
     assert verdicts == {"ECU reaction p99 vs floor": True, "ECU reaction p99 vs naive echo": None,
                         "lockstep in one process": True, "plant jitter p99 vs cangen": None,
-                        "ECU reaction p99 with a UDS tester polling every 10 ms": None}  # fmt: skip
+                        "ECU reaction p99 with a UDS tester polling every 10 ms": None,
+                        "ECU reaction p99 with SecOC vs without": None}  # fmt: skip
 
 
 def test_table_and_json_structure_with_a_tiny_run(tmp_path):
@@ -174,15 +224,20 @@ def test_table_and_json_structure_with_a_tiny_run(tmp_path):
         assert key in written, key
     assert written["transport"]["interface"] == "remote"
     assert {"cpu_model", "cores", "python", "kernel", "inside_guest"} <= set(written["machine"])
-    for peer in ("floor", "naive", "ecu"):
+    for peer in ("floor", "naive", "ecu", "ecu_secoc"):
         r = written["reaction"][peer]
         assert (r["requests"], r["unanswered"], r["rounds"], len(r["captures"])) == (15, 0, 2, 2), (peer, r)
         assert set(r["stats"]) >= {"p50_us", "p90_us", "p99_us", "p999_us", "max_us"}
-    assert written["reaction"]["ecu"]["notes"] == []  # the bench's capture analysis agrees
+    # the bench's capture analysis agrees; with SecOC every BrakeCmd also verifies with the key
+    assert written["reaction"]["ecu"]["notes"] == [] and written["reaction"]["ecu_secoc"]["notes"] == []
     assert written["ecu_over_floor_p99"] > 0 and written["ecu_over_naive_p99"] > 0
+    assert written["ecu_secoc_over_ecu_p99"] > 0
+    assert "SecOC" in written["reaction"]["ecu_secoc"]["what"] and "--no-auth" in written["reaction"]["ecu"]["what"]
+    assert (tmp_path / "reaction" / "bench.key").stat().st_mode & 0o777 == 0o600
     assert all(t["pass"] in (True, False, None) for t in written["targets"])
     text = table.table(doc)
-    for label in ("raw round trip (floor)", "naive echo", "abs-ecu reaction", "EcuCore.step", "| target |"):
+    for label in ("raw round trip (floor)", "naive echo", "abs-ecu reaction", "abs-ecu reaction with SecOC",
+                  "ECU reaction p99 with SecOC vs without", "EcuCore.step", "| target |"):
         assert label in text
     assert "lockstep" in text and "not run" in text  # the stages left out say so
 

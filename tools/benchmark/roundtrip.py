@@ -32,6 +32,7 @@ Its answer path is the same in either mode. The floor and the echo ignore the fr
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -97,9 +98,8 @@ def pair_by_seq(t_us: np.ndarray, ids: np.ndarray, seq: np.ndarray, *, skip: int
     return Pairs(len(req), int(ok.sum()), extra, int(np.count_nonzero(~known)), reaction)
 
 
-def request_messages(inputs: OfflineInputs, n: int) -> list[tuple[can.Message, can.Message]]:
-    """Periods 0..n-1 as (VehicleSpeedRef, WheelSpeed) messages, the run's inputs cycled."""
-    codec = dbc.get_codec()
+def request_frames(inputs: OfflineInputs, n: int) -> list[tuple[dbc.VehicleSpeedRef, dbc.WheelSpeed]]:
+    """Periods 0..n-1 as typed (VehicleSpeedRef, WheelSpeed) frames, the run's inputs cycled."""
     out = []
     m = len(inputs)
     for k in range(n):
@@ -108,8 +108,15 @@ def request_messages(inputs: OfflineInputs, n: int) -> list[tuple[can.Message, c
         status = dbc.SensorStatus.OK if inputs.sensor_ok[j] else dbc.SensorStatus.DROPOUT
         vsr = dbc.VehicleSpeedRef(ctr, dbc.RefSensorStatus.OK, seq, float(inputs.v_ref_mps[j]))
         ws = dbc.WheelSpeed(ctr, status, seq, float(inputs.omega_w_radps[j]), float(inputs.brake_demand_nm[j]))
-        out.append((dbc.to_message(*codec.encode(vsr)), dbc.to_message(*codec.encode(ws))))
+        out.append((vsr, ws))
     return out
+
+
+def request_messages(inputs: OfflineInputs, n: int) -> list[tuple[can.Message, can.Message]]:
+    """Periods 0..n-1 as (VehicleSpeedRef, WheelSpeed) messages, made ahead (no SecOC)."""
+    codec = dbc.get_codec()
+    return [(dbc.to_message(*codec.encode(vsr)), dbc.to_message(*codec.encode(ws)))
+            for vsr, ws in request_frames(inputs, n)]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -125,12 +132,14 @@ def start_message() -> can.Message:
     return dbc.to_message(*dbc.get_codec().encode(frame))
 
 
-def drive(bus: can.BusABC, periods: list[tuple[can.Message, can.Message]], *, pause_s: float = PAUSE_S,
-          answer_timeout_s: float = 1.0) -> DriveStats:  # fmt: skip
-    """Send START, then each period, wait for its answer, pause; see the module doc."""
+def drive(bus: can.BusABC, periods: Sequence[tuple[can.Message, can.Message]], *, pause_s: float = PAUSE_S,
+          answer_timeout_s: float = 1.0, start: Callable[[], can.Message] = start_message) -> DriveStats:  # fmt: skip
+    """Send START, then each period, wait for its answer, pause; see the module doc.
+    ``periods`` is a list made ahead, or a sequence that makes each period as it is taken
+    (``secured.SecuredPeriods``: SecOC's freshness is the send time); ``start`` makes START."""
     timeouts = 0
     t0 = time.perf_counter()
-    bus.send(start_message())
+    bus.send(start())
     time.sleep(pause_s)
     for vsr, ws in periods:
         want = seq_of(ws.data)
@@ -189,13 +198,14 @@ class RoundTrip:
                    [n for p in parts for n in p.notes], reaction)  # fmt: skip
 
 
-def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, periods: list[tuple[can.Message, can.Message]],
-                 out: Path, *, warmup: int = WARMUP, ready_timeout_s: float = 120.0, tag: str = "",
-                 beside: list[str] | None = None) -> RoundTrip:  # fmt: skip
+def measure_peer(peer: str, what: str, argv: list[str], transport: Transport,
+                 periods: Sequence[tuple[can.Message, can.Message]], out: Path, *, warmup: int = WARMUP,
+                 ready_timeout_s: float = 120.0, tag: str = "", beside: list[str] | None = None,
+                 start: Callable[[], can.Message] = start_message) -> RoundTrip:  # fmt: skip
     """Start the peer process, sniff, drive ``periods``, stop; pair and summarise.
     Files: ``out/<peer><tag>.log`` (the capture) and ``.txt`` (the peer's output). With
     ``beside``, that process (e.g. a UDS tester) runs while the driver drives, its output
-    in ``out/<peer><tag>-beside.txt``."""
+    in ``out/<peer><tag>-beside.txt``. ``start`` makes the BenchControl START (see ``drive``)."""
     out.mkdir(parents=True, exist_ok=True)
     node = NodeProcess(peer, argv, out / f"{peer}{tag}.txt")
     other = None if beside is None else NodeProcess(f"{peer} beside", beside, out / f"{peer}{tag}-beside.txt")
@@ -212,7 +222,7 @@ def measure_peer(peer: str, what: str, argv: list[str], transport: Transport, pe
             other.start().wait_ready(ready_timeout_s)
         capture = open_sniffer(path, transport)
         bus = can.Bus(**transport.bus_kwargs())
-        stats = drive(bus, periods)
+        stats = drive(bus, periods, start=start)
         time.sleep(SETTLE_S)
     finally:
         if bus is not None:

@@ -1,6 +1,7 @@
 """The order of one bench run, every measurement in the same run on the same transport.
 
-1. reaction times (a)-(c): the floor, the naive echo, the ECU in turn, in rounds, one driver;
+1. reaction times (a)-(c): the floor, the naive echo, the ECU without and with SecOC in turn, in
+   rounds, one driver;
 2. the ECU's per-frame profile; the ECU's reaction with and without a UDS tester (g);
 3. cycle jitter (d): the plant in real time, then cangen where vcan exists;
 4. lockstep speed (e): cores, in process, then processes on the remote hub and on socketcan;
@@ -21,14 +22,16 @@ from pathlib import Path
 from typing import Any, Callable
 
 from scenarios.reader import load
+from tools.rig.bench_control import run_key
 from tools.rig.session import READY_TIMEOUT_S
 from tools.rig.transport import Hub, Transport, vcan_present
 
 from . import echo, ecu_reaction, floor, jitter, lockstep_speed, machine, sniffer, step_cost, uds_load
 from .frame_profile import profile
 from .inputs import offline_inputs
-from .roundtrip import WARMUP, RoundTrip, measure_peer, request_messages
+from .roundtrip import WARMUP, RoundTrip, measure_peer, request_messages, start_message
 from .scenario_copy import with_end_time
+from .secured import SecuredPeriods
 
 STAGES = ("reaction", "profile", "uds", "jitter", "lockstep", "step_cost")
 LOCKSTEP_SCENARIO = "paper-fig5"
@@ -135,26 +138,35 @@ def run(out: Path, transport: Transport, *, sizes: Sizes | None = None, stages: 
 def _reaction(rec: _Recorder, out: Path, transport: Transport, frames: int, rounds: int, python: str) -> None:
     inputs = offline_inputs(load(ecu_reaction.SCENARIO))
     i, ch = transport.interface, transport.channel
+    where = out / "reaction"
+    where.mkdir(parents=True, exist_ok=True)
+    key = run_key(where, None)  # the secured peer's key, fresh for this run (as abs-bench keygen makes it)
     peers = (
         ("floor", "raw AF_CAN socket echo" if i == "socketcan" else "python-can remote client, raw echo",
          floor.argv(python, i, ch)),
         ("naive", "python-can + cantools echo, library defaults", echo.argv(python, i, ch)),
-        ("ecu", f"abs-ecu, scenario {ecu_reaction.SCENARIO}", ecu_reaction.argv(python, i, ch)),
+        ("ecu", f"abs-ecu --no-auth, scenario {ecu_reaction.SCENARIO}", ecu_reaction.argv(python, i, ch)),
+        ("ecu_secoc", f"abs-ecu --key-file, scenario {ecu_reaction.SCENARIO}, SecOC frames made at send time",
+         ecu_reaction.argv(python, i, ch, key_file=key)),
     )  # fmt: skip
     rounds = max(1, min(rounds, frames))
     per_round = [frames // rounds + (r < frames % rounds) for r in range(rounds)]
     parts: dict[str, list[Any]] = {name: [] for name, _, _ in peers}
     for r, n in enumerate(per_round):
         periods = request_messages(inputs, WARMUP + n)
+        secured = SecuredPeriods(inputs, WARMUP + n, key)
         tag = f"-{r + 1}" if rounds > 1 else ""
         for name, what, argv in peers:
             label = f"reaction:{name}" + (f" (round {r + 1}/{rounds})" if rounds > 1 else "")
-            part = rec.run(label, lambda: measure_peer(name, what, argv, transport, periods, out / "reaction", tag=tag))
+            # the secured peer's frames are made as they are sent; the others' ahead, as before
+            driven, start = (secured, secured.start) if name == "ecu_secoc" else (periods, start_message)
+            part = rec.run(label, lambda: measure_peer(name, what, argv, transport, driven, where, tag=tag, start=start))
             if part is None:
                 rec.errors.setdefault(f"reaction:{name}", rec.errors.pop(label))
                 continue
-            if name == "ecu":
-                part.notes.extend(ecu_reaction.cross_check(Path(part.captures[0]), part.reaction_us, WARMUP))
+            if name.startswith("ecu"):
+                part.notes.extend(ecu_reaction.cross_check(Path(part.captures[0]), part.reaction_us, WARMUP,
+                                                           key if name == "ecu_secoc" else None))  # fmt: skip
             parts[name].append(part)
     rec.results["reaction"] = {name: (RoundTrip.merge(p).to_dict() if p else None) for name, p in parts.items()}
 

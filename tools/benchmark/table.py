@@ -16,13 +16,17 @@ import dbc
 
 # Targets (the lead's): ECU reaction p99 <= 5x the floor's and below the naive echo's;
 # one ECU step <= 20 us; lockstep in one process >= 50x real time; plant jitter p99
-# within 2x of cangen's; the ECU's reaction p99 with a UDS tester polling within 10 % of it without.
+# within 2x of cangen's; the ECU's reaction p99 with a UDS tester polling within 10 % of it without;
+# the ECU's reaction p99 with SecOC (verifying two frames, authenticating its answer) within 1.5x
+# of it without (issue 13).
 REACTION_OVER_FLOOR_MAX = 5.0
+SECOC_RATIO_MAX = 1.5
 UDS_RATIO_MAX = 1.10
 STEP_MAX_US = 20.0
 INPROCESS_FACTOR_MIN = 50.0
 JITTER_OVER_CANGEN_MAX = 2.0
-PEERS = (("floor", "raw round trip (floor)"), ("naive", "naive echo"), ("ecu", "abs-ecu reaction"))
+PEERS = (("floor", "raw round trip (floor)"), ("naive", "naive echo"), ("ecu", "abs-ecu reaction"),
+         ("ecu_secoc", "abs-ecu reaction with SecOC"))
 
 
 def _get(doc: dict[str, Any], *keys: str) -> Any:
@@ -42,12 +46,15 @@ def headline(doc: dict[str, Any]) -> dict[str, Any]:
     floor = _get(doc, "reaction", "floor", "stats", "p99_us")
     naive = _get(doc, "reaction", "naive", "stats", "p99_us")
     ecu = _get(doc, "reaction", "ecu", "stats", "p99_us")
+    secoc = _get(doc, "reaction", "ecu_secoc", "stats", "p99_us")
     return {
         "raw_roundtrip_p99_us": floor,
         "naive_echo_p99_us": naive,
         "ecu_reaction_p99_us": ecu,
         "ecu_over_floor_p99": _ratio(ecu, floor),
         "ecu_over_naive_p99": _ratio(ecu, naive),
+        "ecu_secoc_reaction_p99_us": secoc,
+        "ecu_secoc_over_ecu_p99": _ratio(secoc, ecu),
         "ecu_uds_polled_over_alone_p99": _get(doc, "uds", "p99_ratio"),
         "ecu_step_us": _get(doc, "step_cost", "sliding", "cpu_mean_us"),  # the default feedback, CPU time
         "ecu_step_us_by_feedback": {k: v["cpu_mean_us"] for k, v in (doc.get("step_cost") or {}).items() if v},
@@ -79,6 +86,11 @@ def targets(doc: dict[str, Any], h: dict[str, Any]) -> list[dict[str, Any]]:
     rows.append(_target("ECU reaction p99 vs naive echo", "< naive echo p99",
                         f"{_fmt(h['ecu_over_naive_p99'], '.2f')}x ({_fmt(ecu)} / {_fmt(naive)} us)",
                         None if ecu is None or naive is None else ecu < naive))  # fmt: skip
+    secoc, sr = h["ecu_secoc_reaction_p99_us"], h["ecu_secoc_over_ecu_p99"]
+    rows.append(_target("ECU reaction p99 with SecOC vs without", f"<= {SECOC_RATIO_MAX:g}x without",
+                        f"{_fmt(sr, '.2f')}x ({_fmt(secoc)} / {_fmt(ecu)} us)",
+                        None if sr is None else sr <= SECOC_RATIO_MAX,
+                        "" if secoc is not None else _why(doc, "reaction:ecu_secoc")))  # fmt: skip
     for fb, cost in (doc.get("step_cost") or {}).items():
         if cost:
             rows.append(_target(f"one ECU step ({fb})", f"CPU mean <= {STEP_MAX_US:g} us",
@@ -123,7 +135,8 @@ def table(doc: dict[str, Any]) -> str:
         f"{m.get('load_average_1_5_15')} at start, {m.get('load_average_at_end')} at the end; "
         f"native build: {m.get('native_build', 'unknown')}",
         f"driver: {doc['driver']}; {doc['frames']} periods per peer in {doc['sizes']['rounds']} round(s) "
-        f"(floor, naive, ECU in turn), each round after {doc['warmup']} warm-up periods; sniffer: {doc['sniffer']}",
+        f"(floor, naive, ECU, ECU with SecOC in turn), each round after {doc['warmup']} warm-up periods; "
+        f"sniffer: {doc['sniffer']}",
         "",
         "| reaction WheelSpeed -> answer [us] | n | p50 | p90 | p99 | p99.9 | max | unanswered |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -137,7 +150,8 @@ def table(doc: dict[str, Any]) -> str:
         lines.append(f"| {label}: {r['what']} | {s['n']} | {_fmt(s['p50_us'])} | {_fmt(s['p90_us'])} | "
                      f"{_fmt(s['p99_us'])} | {_fmt(s['p999_us'])} | {_fmt(s['max_us'])} | {r['unanswered']} |")  # fmt: skip
     lines += ["", f"p99 ratios, this run: ECU / floor {_fmt(doc['ecu_over_floor_p99'], '.2f')}x, "
-                  f"ECU / naive {_fmt(doc['ecu_over_naive_p99'], '.2f')}x", ""]  # fmt: skip
+                  f"ECU / naive {_fmt(doc['ecu_over_naive_p99'], '.2f')}x, "
+                  f"ECU with SecOC / without {_fmt(doc.get('ecu_secoc_over_ecu_p99'), '.2f')}x", ""]  # fmt: skip
     u = doc.get("uds")
     if u:
         t = u["tester"]
