@@ -57,6 +57,7 @@ _REF_OK: Final = dbc.RefSensorStatus.OK
 _ECU_FALLBACK: Final = dbc.EcuMode.FALLBACK
 _SENSOR_OK: Final = SensorStatus.OK
 _UNKNOWN_ID: Final = dbc.Rejection.UNKNOWN_ID
+_NAN: Final = float("nan")
 
 
 @dataclass
@@ -124,6 +125,7 @@ class PlantNode:
         self._request = self._st.brake_nm
         self._no_cmd_for = 0
         self._request_k = 0  # the period the held request answers
+        self._cmd_held = False  # the request held is an ECU's command (not the start's, nor the driver's demand)
         self._cmds_before = self._cmds_received
 
     # -- frames in --------------------------------------------------------------------------
@@ -224,10 +226,13 @@ class PlantNode:
         if self._no_cmd_for >= self.cmd_loss_limit or too_old or (cmd is not None and cmd.ecu_mode is _ECU_FALLBACK):
             self._request = meas.brake_demand_nm  # conventional braking: the driver's demand alone
             c.fallback_periods += 1
+            self._cmd_held = False
         elif cmd is not None:
             self._request = cmd.brake_torque_req
+            self._cmd_held = True
         new, res = plant.advance(st, self._request)
-        row = record.row(plant, seq, st, meas, self._request, res, received, late)
+        age = float(k - self._request_k) if self._cmd_held else _NAN  # the record shows no request is held too long
+        row = record.row(plant, seq, st, meas, self._request, res, received, late, age)
         frames: list[CanFrame] = []
         if k % TRUTH_EVERY == 0 and not (self.injector is not None and self.injector.silent(plant.t(st))):
             r_w = self.cfg.vehicle.r_w

@@ -30,14 +30,16 @@ COLUMNS: tuple[Column, ...] = (
     Column("substeps", "RK4 substeps the plant took in this period"),
     Column("cmd_received", "1 when a BrakeCmd was latched for this period", trace=False),
     Column("cmd_late", "1 when it answered an earlier period (real time)", trace=False),
+    Column("cmd_age_periods", "periods from the one the applied request answers to this one (0: its own; "
+                              "NaN: the driver's demand applied)", trace=False),
 )  # fmt: skip
 
 
 def row(plant: Plant, seq: int, st: PlantState, meas: Measurement, request_nm: float, res: PeriodResult,
-        received: bool, late: bool) -> list[float]:  # fmt: skip
+        received: bool, late: bool, cmd_age_periods: float) -> list[float]:  # fmt: skip
     """One row of ``COLUMNS``: period k's state ``st`` at t_k and what [t_k, t_k + T) gave."""
     return [
         float(seq), plant.t(st), plant.cfg.vehicle.r_w * st.x1, st.x1, st.x2, plant.slip(st), plant.mu(st),
         res.mu_peak, st.distance_m, meas.omega_w_radps, meas.v_ref_mps, meas.brake_demand_nm, request_nm,
-        res.brake_mean_nm, float(res.substeps), float(received), float(late),
+        res.brake_mean_nm, float(res.substeps), float(received), float(late), cmd_age_periods,
     ]  # fmt: skip

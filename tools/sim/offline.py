@@ -82,7 +82,7 @@ def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0
         cmd = q("torque_request", out.brake_torque_nm)
         new, res = plant.advance(pst, cmd)
         ecu_rows.append(ecu_record.row(k, plant.t(pst), inp, out, est, r_w, 0.0))
-        plant_rows.append(plant_record.row(plant, k, pst, meas, cmd, res, True, False))
+        plant_rows.append(plant_record.row(plant, k, pst, meas, cmd, res, True, False, 0.0))
         pst = new
         if plant.speed_mps(pst) < run.stop_speed_mps:
             stopped = True

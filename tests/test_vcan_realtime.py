@@ -1,0 +1,205 @@
+"""Real time on vcan0: the README's three-terminal path, timed by the wall clock.
+
+``abs-ecu`` first, then ``candump -L vcan0`` (to /dev/shm, moved at the end: a capture over
+the guest's 9p loses frames), then ``abs-plant --mode realtime``, which starts at once; when
+the plant has ended the stop, Ctrl-C (SIGINT) ends the ECU, as in a terminal. Both nodes
+share a fresh SecOC key and record every period. The dry stop (Burckhardt dry, state
+feedback, 25 m/s), one test per ECU period:
+
+* 10 ms, a production period: the stop completes with the true slip on its target;
+* 1 ms, which the Python nodes cannot hold in the TCG guest (12-30x slower there): no
+  command older than the plant's ``MAX_CMD_AGE_PERIODS`` is applied (its record's
+  ``cmd_age_periods``, each checked against a BrakeCmd in the capture), and every answer
+  the capture shows later than a period is in the ECU's late count, with DEADLINE_MISS
+  set by both nodes.
+
+Each test prints its figures (``-rP`` shows them). Short runs: a Python process takes
+10-60 s to start in the guest.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import dbc
+from plant_emulator.bus_node import MAX_CMD_AGE_PERIODS
+from scenarios.common import read_run
+from scenarios.overrides import load_with
+from tests.test_vcan import CHANNEL, Node, cleanup, command
+from tools.analysis.capture_log import Capture, pair_answers, read_capture
+from tools.analysis.join import join
+from tools.analysis.summary import summarise
+from tools.benchmark.sniffer import open_sniffer
+from tools.rig.transport import Transport
+
+pytestmark = pytest.mark.vcan
+
+SCENARIO = "dry"
+SLIP_TOL = 0.005  # true slip vs target, rms once settled (summary.json's slip_error_rms)
+START_S = 0.2  # the 10 ms run is judged after this (the nodes' first periods carry one-off costs)
+LATE_SLACK_US = 200.0  # the capture's and the ECU's clocks read a frame's times a few us apart
+SHM = Path("/dev/shm")
+
+
+@dataclass(frozen=True)
+class RealtimeRun:
+    """What one three-terminal run leaves: statuses, outputs, records, capture, summary."""
+
+    dir: Path
+    period_s: float
+    ecu_status: int
+    plant_status: int
+    ecu_text: str
+    plant_text: str
+    plant: dict[str, np.ndarray]
+    plant_meta: dict[str, Any]
+    ecu: dict[str, np.ndarray]
+    ecu_meta: dict[str, Any]
+    capture: Capture
+    summary: dict[str, Any]
+
+    def figures(self) -> dict[str, Any]:
+        """The run's numbers, as the README quotes them."""
+        s, p, e = self.summary, self.plant_meta, self.ecu_meta
+        return {"period_ms": self.period_s * 1e3, "stopped": p["stopped"], "end_time_s": s["end_time_s"],
+                "v_end_mps": s["v_end_mps"], "slip_error_rms": s["slip_error_rms"], "slip_error_max": s["slip_error_max"],
+                "settled_s": s["reaching"][-1]["settled_s"], "plant": {k: p[k] for k in
+                ("periods", "lost", "late", "stale", "late_periods", "fallback_periods", "fault_flags")},
+                "ecu": {k: e[k] for k in ("handled", "late_periods", "stale_dropped", "timeouts", "rejections")}}  # fmt: skip
+
+
+def run_realtime(out: Path, period: str, end_time: str | None = None,
+                 transport: Transport = Transport("socketcan", CHANNEL, "vcan0")) -> RealtimeRun:  # fmt: skip
+    """The three-terminal run of ``SCENARIO`` at ``period`` (and ``end_time``), files in ``out``."""
+    sets = [f'run.period="{period}"', *([f'run.end_time="{end_time}"'] if end_time else [])]
+    doc = load_with(SCENARIO, sets)
+    key = out / "bench.key"
+    dbc.keygen(key)
+    bus = ["--scenario", SCENARIO, *(a for s in sets for a in ("--set", s)), "--interface", transport.interface,
+           "--channel", transport.channel, "--key-file", str(key)]  # fmt: skip
+    ecu = Node.start("abs-ecu", [*command("abs-ecu", "ecu.node"), *bus, "--record", str(out / "ecu.f64")],
+                     out / "ecu.txt")  # fmt: skip
+    with cleanup([ecu]):
+        ecu.wait_ready()
+        sniffer = open_sniffer(out / "capture.log", transport)
+        try:
+            plant = Node.start("abs-plant", [*command("abs-plant", "plant_emulator.node"), *bus, "--mode", "realtime",
+                                             "--record", str(out / "plant.f64")], out / "plant.txt")  # fmt: skip
+            with cleanup([plant]):
+                plant_status = plant.wait()
+            ecu.proc.send_signal(signal.SIGINT)  # Ctrl-C in the ECU's terminal
+            ecu_status = ecu.wait(120.0)
+        finally:
+            sniffer.stop()
+    plant_rec, plant_meta = dbc.read_record(out / "plant.f64")
+    ecu_rec, ecu_meta = dbc.read_record(out / "ecu.f64")
+    cols = join(plant_rec, ecu_rec)
+    from plant_emulator.config import plant_config
+    from ecu.config import ecu_config
+
+    pcfg, ctrl = plant_config(doc), ecu_config(doc).core.controller.p
+    summary = summarise(cols, period_s=pcfg.period_s, phi=ctrl.phi, mu_p=pcfg.road.mu_peak, g=pcfg.vehicle.g,
+                        T_max=min(ctrl.T_max, pcfg.actuator.T_max), stopped=bool(plant_meta["stopped"]),
+                        drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v)  # fmt: skip
+    return RealtimeRun(out, read_run(doc).period_s, ecu_status, plant_status, ecu.text(), plant.text(), plant_rec,
+                       plant_meta, ecu_rec, ecu_meta, read_capture(out / "capture.log"), summary)  # fmt: skip
+
+
+@pytest.fixture
+def run_dir(tmp_path: Path):
+    """A folder in the guest's memory (/dev/shm) for the nodes' records, copied to ``tmp_path`` at the end."""
+    base = Path(tempfile.mkdtemp(prefix="abs-bench-rt-", dir=SHM)) if SHM.is_dir() and os.access(SHM, os.W_OK) else tmp_path
+    yield base
+    if base != tmp_path:
+        shutil.copytree(base, tmp_path / "run", dirs_exist_ok=True)
+        shutil.rmtree(base, ignore_errors=True)
+
+
+def _report(run: RealtimeRun) -> None:
+    figures = run.figures()
+    (run.dir / "figures.json").write_text(json.dumps(figures, indent=2) + "\n")
+    print(f"realtime {figures['period_ms']:g} ms: {json.dumps(figures)}")
+
+
+def _ended_cleanly(run: RealtimeRun) -> None:
+    assert run.plant_status == 0 and "Traceback" not in run.plant_text, run.plant_text[-2000:]
+    assert run.ecu_status == 0 and "Traceback" not in run.ecu_text, run.ecu_text[-2000:]
+    assert run.plant_meta["authenticated"] and run.ecu_meta["authenticated"]
+
+
+def test_at_10_ms_the_stop_completes_with_the_slip_on_target(run_dir: Path) -> None:
+    run = run_realtime(run_dir, "10 ms")
+    _report(run)
+    check_on_target(run)
+
+
+def check_on_target(run: RealtimeRun) -> None:
+    """The 10 ms run's assertions."""
+    _ended_cleanly(run)
+    plant, p, s = run.plant, run.plant_meta, run.summary
+    assert p["stopped"] and s["v_end_mps"] < 0.6, s
+    # settled on the target (the last segment: periods the ECU left unanswered have no target)
+    assert s["reaching"][-1]["settled_s"] is not None and s["slip_error_rms"] <= SLIP_TOL, s
+    # A production period is one the nodes hold: past their first periods (one-off costs: the
+    # first frames through a fresh socket, the first fault written to the record) every
+    # period applies an ECU command, and nearly every one came in its own period.
+    after = plant["t_s"] >= START_S
+    assert np.isfinite(plant["cmd_age_periods"][after]).all(), "the plant fell back to the driver's demand"
+    missed = (plant["cmd_received"] == 0) | (plant["cmd_late"] == 1)
+    assert missed[after].mean() <= 0.02, (int(missed[after].sum()), p)
+
+
+def test_at_1_ms_no_stale_command_is_applied_and_every_late_period_is_counted(run_dir: Path) -> None:
+    run = run_realtime(run_dir, "1 ms", "3 s")
+    _report(run)
+    check_degrades_safely(run)
+
+
+def check_degrades_safely(run: RealtimeRun) -> None:
+    """The 1 ms run's assertions (they hold on any machine, overloaded or not)."""
+    _ended_cleanly(run)
+    plant, p, e, cap = run.plant, run.plant_meta, run.ecu_meta, run.capture
+    assert p["max_cmd_age_periods"] == MAX_CMD_AGE_PERIODS
+    n = len(plant["seq"])
+    assert p["periods"] == n and p["late"] == int(plant["cmd_late"].sum())
+    assert p["lost"] == int(np.count_nonzero((plant["cmd_received"] == 0) & (plant["cmd_late"] == 0)))
+
+    # No applied request answers a period more than MAX_CMD_AGE_PERIODS back, and each age is
+    # real: a BrakeCmd with that seq and that torque is in the capture.
+    age = plant["cmd_age_periods"]
+    held = np.isfinite(age)
+    assert np.all(age[held] <= MAX_CMD_AGE_PERIODS) and np.all(age[held] >= 0), np.unique(age[held])
+    torques: dict[int, set[float]] = {}
+    for cmd in cap.track("BrakeCmd").frames:
+        torques.setdefault(cmd.seq, set()).add(cmd.brake_torque_req)
+    for seq, a, req in zip(plant["seq"][held], age[held], plant["brake_torque_cmd_nm"][held]):
+        answered = (int(seq) - int(a)) % dbc.SEQ_MODULO
+        assert any(math.isclose(req, t, abs_tol=1e-9) for t in torques.get(answered, ())), (int(seq), a, req)
+    # Without a fresh command, after the first: the driver's demand, never an old request.
+    first = int(np.argmax(held)) if held.any() else n
+    demand = ~held[first:]
+    np.testing.assert_allclose(plant["brake_torque_cmd_nm"][first:][demand], plant["brake_demand_nm"][first:][demand])
+    assert ("DEADLINE_MISS" in p["fault_flags"]) == bool(p["late_periods"] or p["stale"]), p
+
+    # Every answer the capture shows later than a period is one the ECU counted late (its
+    # clock measures from the WheelSpeed's freshness, the plant's planned send time, so it
+    # sees at least the capture's delay).
+    reaction = pair_answers(cap).reaction_us
+    late_seen = int(np.count_nonzero(reaction > run.period_s * 1e6 + LATE_SLACK_US))
+    assert late_seen <= e["late_periods"] <= e["handled"], (late_seen, e)
+    if e["late_periods"]:
+        flags = cap.track("BrakeCmd").field("ecu_fault_flags").astype(np.int64)
+        assert np.any(flags & int(dbc.FaultFlag.DEADLINE_MISS)), "no BrakeCmd says DEADLINE_MISS"
+        diag = cap.track("EcuDiag").field("late_periods")
+        assert diag.size and diag.max() > 0, "EcuDiag.LatePeriods stayed 0"
