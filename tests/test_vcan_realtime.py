@@ -13,8 +13,8 @@ feedback, 25 m/s), one test per ECU period:
   the capture shows later than a period is in the ECU's late count, with DEADLINE_MISS
   set by both nodes.
 
-Each test prints its figures (``-rP`` shows them). Short runs: a Python process takes
-10-60 s to start in the guest.
+Each test writes its figures to ``figures.json`` in its ``tmp_path`` (``run/``, with the
+records and the capture). Short runs: a Python process takes 10-60 s to start in the guest.
 """
 
 from __future__ import annotations
@@ -127,9 +127,9 @@ def run_dir(tmp_path: Path):
 
 
 def _report(run: RealtimeRun) -> None:
-    figures = run.figures()
-    (run.dir / "figures.json").write_text(json.dumps(figures, indent=2) + "\n")
-    print(f"realtime {figures['period_ms']:g} ms: {json.dumps(figures)}")
+    # A file, not a print: pytest's capture keeps an unlinked temporary file in /tmp, which
+    # in the guest is the host's over 9p, where truncating such a file fails (ENOENT).
+    (run.dir / "figures.json").write_text(json.dumps(run.figures(), indent=2) + "\n")
 
 
 def _ended_cleanly(run: RealtimeRun) -> None:
