@@ -74,9 +74,19 @@ class RealtimeRun:
         s, p, e = self.summary, self.plant_meta, self.ecu_meta
         return {"period_ms": self.period_s * 1e3, "stopped": p["stopped"], "end_time_s": s["end_time_s"],
                 "v_end_mps": s["v_end_mps"], "slip_error_rms": s["slip_error_rms"], "slip_error_max": s["slip_error_max"],
-                "settled_s": s["reaching"][-1]["settled_s"], "plant": {k: p[k] for k in
+                "settling_time_s": s["settling_time_s"], "plant": {k: p[k] for k in
                 ("periods", "lost", "late", "stale", "late_periods", "fallback_periods", "fault_flags")},
-                "ecu": {k: e[k] for k in ("handled", "late_periods", "stale_dropped", "timeouts", "rejections")}}  # fmt: skip
+                "ecu": {k: e[k] for k in ("handled", "late_periods", "stale_dropped", "timeouts", "rejections")},
+                "capture": self.timing()}  # fmt: skip
+
+    def timing(self) -> dict[str, Any]:
+        """From the capture: WheelSpeed's mean period and the ECU's reaction percentiles [ms]."""
+        ws = self.capture.track("WheelSpeed").t_s
+        r = pair_answers(self.capture).reaction_us / 1e3
+        pct = [float(np.percentile(r, q)) for q in (50, 99)] if len(r) else [None, None]
+        return {"wheel_speed_frames": len(ws), "wall_s": float(ws[-1] - ws[0]) if len(ws) else None,
+                "mean_period_ms": float(np.diff(ws).mean() * 1e3) if len(ws) > 1 else None,
+                "reaction_p50_ms": pct[0], "reaction_p99_ms": pct[1], "answered": len(r)}  # fmt: skip
 
 
 def run_realtime(out: Path, period: str, end_time: str | None = None,
@@ -105,6 +115,10 @@ def run_realtime(out: Path, period: str, end_time: str | None = None,
     plant_rec, plant_meta = dbc.read_record(out / "plant.f64")
     ecu_rec, ecu_meta = dbc.read_record(out / "ecu.f64")
     cols = join(plant_rec, ecu_rec)
+    # A period the ECU left unanswered (a stale WheelSpeed dropped) has no row of its own; the
+    # target and s it worked to are the last answer's, as the plant applied its request.
+    for name in ("slip_target", "s"):
+        cols[name] = _ffill(cols[name])
     from plant_emulator.config import plant_config
     from ecu.config import ecu_config
 
@@ -114,6 +128,18 @@ def run_realtime(out: Path, period: str, end_time: str | None = None,
                         drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v)  # fmt: skip
     return RealtimeRun(out, read_run(doc).period_s, ecu_status, plant_status, ecu.text(), plant.text(), plant_rec,
                        plant_meta, ecu_rec, ecu_meta, read_capture(out / "capture.log"), summary)  # fmt: skip
+
+
+def _ffill(x: np.ndarray) -> np.ndarray:
+    """NaNs replaced by the last value before them (leading NaNs stay)."""
+    ok = np.isfinite(x)
+    if not ok.any():
+        return x
+    idx = np.where(ok, np.arange(len(x)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out = x[idx]
+    out[: int(np.argmax(ok))] = np.nan
+    return out
 
 
 @pytest.fixture
@@ -149,8 +175,7 @@ def check_on_target(run: RealtimeRun) -> None:
     _ended_cleanly(run)
     plant, p, s = run.plant, run.plant_meta, run.summary
     assert p["stopped"] and s["v_end_mps"] < 0.6, s
-    # settled on the target (the last segment: periods the ECU left unanswered have no target)
-    assert s["reaching"][-1]["settled_s"] is not None and s["slip_error_rms"] <= SLIP_TOL, s
+    assert s["settling_time_s"] is not None and s["slip_error_rms"] <= SLIP_TOL, s
     # A production period is one the nodes hold: past their first periods (one-off costs: the
     # first frames through a fresh socket, the first fault written to the record) every
     # period applies an ECU command, and nearly every one came in its own period.
