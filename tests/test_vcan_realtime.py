@@ -6,7 +6,9 @@ the plant has ended the stop, Ctrl-C (SIGINT) ends the ECU, as in a terminal. Bo
 share a fresh SecOC key and record every period. The dry stop (Burckhardt dry, state
 feedback, 25 m/s), one test per ECU period:
 
-* 10 ms, a production period: the stop completes with the true slip on its target;
+* 10 ms, a production period: the stop completes with the true slip on its target (an
+  expected failure, with the figures, where the plant itself cannot keep its clock: in the
+  TCG guest on a loaded 2-core host it needed 11.6 ms a period, see the README);
 * 1 ms, which the Python nodes cannot hold in the TCG guest (12-30x slower there): no
   command older than the plant's ``MAX_CMD_AGE_PERIODS`` is applied (its record's
   ``cmd_age_periods``, each checked against a BrakeCmd in the capture), and every answer
@@ -48,6 +50,7 @@ pytestmark = pytest.mark.vcan
 SCENARIO = "dry"
 SLIP_TOL = 0.005  # true slip vs target, rms once settled (summary.json's slip_error_rms)
 START_S = 0.2  # the 10 ms run is judged after this (the nodes' first periods carry one-off costs)
+BEHIND_MAX = 0.1  # the plant a whole period behind its clock in more periods than this: the machine cannot run it
 LATE_SLACK_US = 200.0  # the capture's and the ECU's clocks read a frame's times a few us apart
 SHM = Path("/dev/shm")
 
@@ -171,9 +174,17 @@ def test_at_10_ms_the_stop_completes_with_the_slip_on_target(run_dir: Path) -> N
 
 
 def check_on_target(run: RealtimeRun) -> None:
-    """The 10 ms run's assertions."""
+    """The 10 ms run's assertions; an expected failure, with its figures, where the plant
+    itself cannot keep its clock (a whole period behind in more than ``BEHIND_MAX`` of the
+    periods: then no ECU can answer in time, and the run measures the machine, not the bench)."""
     _ended_cleanly(run)
     plant, p, s = run.plant, run.plant_meta, run.summary
+    if p["late_periods"] > BEHIND_MAX * p["periods"]:
+        t = run.timing()
+        pytest.xfail(f"the plant could not hold {run.period_s * 1e3:g} ms here: a whole period behind its clock in "
+                     f"{p['late_periods']} of {p['periods']} periods, WheelSpeed every {t['mean_period_ms']:.1f} ms "
+                     f"on average, ECU reaction p50 {t['reaction_p50_ms']:.1f} ms; slip error rms "
+                     f"{s['slip_error_rms']:.3f}, stop in {s['end_time_s']:.2f} s")  # fmt: skip
     assert p["stopped"] and s["v_end_mps"] < 0.6, s
     assert s["settling_time_s"] is not None and s["slip_error_rms"] <= SLIP_TOL, s
     # A production period is one the nodes hold: past their first periods (one-off costs: the
