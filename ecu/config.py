@@ -83,23 +83,36 @@ def _schedule(c: Section) -> SlipSchedule:
     return SlipSchedule(tuple(steps))
 
 
-def _observer(doc: Document, params: SlidingControllerParams) -> tuple[str, Observer, float]:
-    """The feedback (default: the sliding observer, as an ABS measures wheel speed only)
-    and the factor of the observers' first x1 guess over the first wheel speed."""
+def _feedback(doc: Document, controller: str) -> tuple[str, bool]:
+    """[observer] feedback (default: the sliding observer, as an ABS measures wheel speed
+    only) and whether its vehicle speed is the anchored reference (``observers_config.reference``)."""
+    from . import observers_config  # the observers' own parameters
+
     o = doc.section("observer")
     kind = o.choice("feedback", FEEDBACKS, "sliding")
+    return kind, observers_config.reference(o, kind, controller) == "anchored"
+
+
+def _observer(doc: Document, params: SlidingControllerParams, controller: str) -> tuple[str, Observer, float]:
+    """The feedback and the factor of the observers' first x1 guess over the first wheel speed."""
+    from . import observers_config
+
+    o = doc.section("observer")
+    kind = o.choice("feedback", FEEDBACKS, "sliding")
+    anchored = observers_config.reference(o, kind, controller) == "anchored"
     guess = o.number("initial_speed_factor", 1.0, positive=True, max=2.0)
     if kind == "state":
         o.done()
         return kind, StateFeedback(), guess
-    from . import observers_config  # the observers' own parameters
 
-    return kind, observers_config.build(kind, o, params, read_vehicle(ecu_belief(doc))), guess
+    return kind, observers_config.build(kind, o, params, read_vehicle(ecu_belief(doc)), anchored), guess
 
 
-def _controller(kind: str, c: Section, params: SlidingControllerParams, act: ActuatorData, r_w: float) -> Controller:
+def _controller(kind: str, c: Section, params: SlidingControllerParams, act: ActuatorData, r_w: float,
+                anchored: bool = False) -> Controller:  # fmt: skip
     """The controller of ``kind`` with its own [controller] keys (read for every kind, so
-    that a file can switch kinds with one key)."""
+    that a file can switch kinds with one key); ``anchored``: the observer re-anchors on
+    releases, so the SMC probes."""
     d = RobustSmcParams()
     smc = RobustSmcParams(
         q=c.quantity("q", "1/s", d.q, positive=True, max=1000.0),
@@ -109,6 +122,10 @@ def _controller(kind: str, c: Section, params: SlidingControllerParams, act: Act
         road_target=c.choice("slip_target", ("road", "schedule"), "road") == "road",
         delay_s=act.tau_s + act.dead_time_s,
         unknown_delay_s=c.quantity("unknown_delay", "s", d.unknown_delay_s, min=0.0, max=0.2),
+        probe=anchored,
+        probe_drop=c.number("probe_drop", d.probe_drop, positive=True, max=0.9),
+        # Confirm the speed before the hand-over to the driver (1 m/s, [ecu] min_active_speed).
+        confirm_speed_radps=c.quantity("confirm_speed", "m/s", 2.5, min=0.0, max=50.0) / r_w,
     )
     if kind == "smc":
         return RobustSmc(params, smc)
@@ -134,10 +151,11 @@ def ecu_config(doc: Document) -> EcuConfig:
     c = doc.section("controller")
     kind = c.choice("kind", CONTROLLERS, "smc")
     params = controller_params(doc, c)
-    controller = _controller(kind, c, params, act, veh.r_w)
+    _, anchored = _feedback(doc, kind)
+    controller = _controller(kind, c, params, act, veh.r_w, anchored)
     schedule = _schedule(c)
     c.done()
-    feedback, observer, guess = _observer(doc, params)
+    feedback, observer, guess = _observer(doc, params, kind)
     e = doc.section("ecu")
     ecu_params = EcuParams(
         period_s=run.period_s,

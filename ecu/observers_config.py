@@ -15,6 +15,7 @@ from scenarios.reader import Section
 from .ekf import EkfParams, ExtendedKalmanFilter
 from .model import NominalModel
 from .observer import Observer
+from .reference_speed import ReferenceSpeed, ReferenceSpeedParams
 from .sliding_controller import SlidingControllerParams
 from .sliding_observer import SlidingObserver, SlidingObserverParams
 
@@ -23,8 +24,24 @@ def nominal_model(veh: VehicleData, mu_p: float, lambda_p: float) -> NominalMode
     return NominalModel(b1N=veh.b1N, b2N=veh.b2N, b3=veh.b3, a1=veh.f1_coeff, mu_p=mu_p, lambda_p=lambda_p)
 
 
-def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData) -> Observer:
-    """The observer of ``kind`` ("ekf" or "sliding") with its keys read from ``o``."""
+REFERENCES = ("anchored", "model")
+
+
+def reference(o: Section, kind: str, controller: str) -> str:
+    """``[observer] reference``: "anchored" (the sliding observer's x1 re-anchored on the
+    free-rolling wheel, ``ecu.reference_speed``; the default under the ``smc`` controller,
+    whose probes give it the releases) or "model" (the sliding observer alone, as the
+    paper's scenarios run it). Only the sliding observer has one."""
+    default = "anchored" if kind == "sliding" and controller == "smc" else "model"
+    ref = o.choice("reference", REFERENCES, default)
+    if ref == "anchored" and kind != "sliding":
+        raise o.error("reference", 'only feedback = "sliding" can be anchored')
+    return ref
+
+
+def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData, anchored: bool = False) -> Observer:
+    """The observer of ``kind`` ("ekf" or "sliding") with its keys read from ``o``;
+    ``anchored``: the sliding observer under the reference-speed logic."""
     mu_p = o.number("mu_p_model", ctrl.mu_p_nominal, positive=True, max=2.0)
     lambda_p = o.number("lambda_p_model", ctrl.lambda_p, min=0.01, max=1.0)
     model = nominal_model(veh, mu_p, lambda_p)
@@ -54,6 +71,9 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
         phi=o.quantity("phi", "rad/s", d2.phi, min=0.0),
         adapt=o.flag("adapt", d2.adapt),
         period_s=T,
+        correct_x1=not anchored,
     )
     o.done()
+    if anchored:
+        return ReferenceSpeed(SlidingObserver(sp), ReferenceSpeedParams(T))
     return SlidingObserver(sp)

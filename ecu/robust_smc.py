@@ -26,6 +26,14 @@ variable s = lambda - lambda_d (16) and changes four things:
   unknown lag and 5 ms of dead time do not make it oscillate.
 * **an integral of s** (PI-like sliding surface, critically damped: ki = q^2 / 4), frozen
   while the request saturates further, which absorbs a wrong mass, inertia or radius.
+* **probes** (with the anchored reference speed, ``ecu.reference_speed``; ``probe``): the
+  brake is released until the wheel speed levels off, so that the observer re-anchors
+  x1 on the free-rolling wheel, when the road estimate falls by ``probe_drop`` below the
+  best seen since the slip settled (with the slip estimate held, a falling force means the
+  true slip left the peak: the speed estimate drifted, or the road changed), and once
+  before the speed estimate falls below ``confirm_speed_radps`` (where the ECU would hand
+  the brake to the driver and a wrong estimate would lock the wheel of a car still
+  rolling). A release is bounded by ``max_release_s``: the brake is never left off.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import math
 from dataclasses import dataclass
 
 from .model import MIN_SPEED_RADPS, slip
+from .reference_speed import plateau_periods
 from .sliding_controller import ControllerOutput, SlidingControllerParams
 
 # Peak slip against peak adhesion of Burckhardt's surfaces (ice, snow, wet, dry; Kiencke
@@ -59,7 +68,14 @@ class RobustSmcParams:
     estimate (else the schedule); delay_s: the loop delay the ECU believes in (its period,
     the brake's lag and dead time) and unknown_delay_s the margin for the one it does not
     know; q_max_T bounds q T, qL_max bounds q times the loop delay; ki_over_q2 the integral
-    gain ki = ki_over_q2 q^2; min_target the least |lambda_d| taken from the road estimate."""
+    gain ki = ki_over_q2 q^2; min_target the least |lambda_d| taken from the road estimate.
+    Probes (module doc): probe on/off; probe_drop the fall of the road estimate that starts
+    one [-]; confirm_speed_radps the speed estimate below which one confirms it [rad/s];
+    settle_s how long after a probe (or the start) the slip must be on target before the
+    road estimate counts as the reference [s]; tau_f_s, flat_s, rise_tol_radps,
+    rise_tol_rel the plateau test on the wheel speed, as ``ecu.reference_speed``'s (flat_s
+    longer than the observer's, so the observer has its plateau when the brake comes
+    back); min_release_s, max_release_s the bounds of a release [s]."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -72,15 +88,45 @@ class RobustSmcParams:
     min_target: float = 0.08
     qL_max: float = 1.0
     ki_over_q2: float = 0.5
+    probe: bool = False
+    probe_drop: float = 0.1
+    confirm_speed_radps: float = 0.0
+    settle_s: float = 0.1
+    tau_f_s: float = 0.004
+    flat_s: float = 0.010
+    rise_tol_radps: float = 0.3
+    rise_tol_rel: float = 0.003
+    min_release_s: float = 0.004
+    max_release_s: float = 0.4
 
 
 class RobustSmcState:
-    __slots__ = ("z",)
+    """z the integral's contribution [N m]; n_rel the periods of the open release (0: none);
+    n_ok the periods since the last probe; mu_ref the best road estimate since the slip
+    settled (0: none yet); x2_f, x2_top, n_flat the plateau test on the wheel speed [rad/s];
+    confirmed: the low-speed confirmation was made."""
 
-    z: float  # integral contribution [N m]
+    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed")
 
-    def __init__(self, z: float = 0.0) -> None:
+    z: float
+    n_rel: int
+    n_ok: int
+    mu_ref: float
+    x2_f: float
+    x2_top: float
+    n_flat: int
+    confirmed: bool
+
+    def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
+                 x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False) -> None:  # fmt: skip
         self.z = z
+        self.n_rel = n_rel
+        self.n_ok = n_ok
+        self.mu_ref = mu_ref
+        self.x2_f = x2_f
+        self.x2_top = x2_top
+        self.n_flat = n_flat
+        self.confirmed = confirmed
 
 
 class RobustSmc:
@@ -99,6 +145,11 @@ class RobustSmc:
             q = r.q_max_T / T
         self.q = q
         self.ki = r.ki_over_q2 * q * q
+        self._a = T / (T + r.tau_f_s)
+        self._n_settle = max(1, int(round(r.settle_s / T)))
+        self._n_flat = max(1, int(round(r.flat_s / T)))
+        self._n_min = max(1, int(round(r.min_release_s / T)))
+        self._n_max = max(self._n_min, int(round(r.max_release_s / T)))
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -129,6 +180,10 @@ class RobustSmc:
         mu_d = -m.mu(lam_d) * scale
         decel = m.b1N * mu_now + m.a1 * x1c * x1c  # -dx1/dt [rad/s^2]
         t_ff = (m.b2N * mu_d + (1.0 + lam_d) * decel) / m.b3
+        if r.probe:
+            probe = self._probe(st, x1, x2, s, mu_road)
+            if probe is not None:
+                return probe, ControllerOutput(0.0, s, lam, self.q, False, False, lam_d)
         sw = s / r.phi if -r.phi < s < r.phi else (1.0 if s > 0.0 else -1.0)
         gain = x1c / m.b3
         brake = t_ff + gain * (self.q * s + r.eps * sw) + st.z
@@ -137,4 +192,33 @@ class RobustSmc:
         if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
             z += p.period_s * gain * self.ki * s
         brake = 0.0 if brake < 0.0 else (lim if brake > lim else brake)
-        return RobustSmcState(z), ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
+        mu_ref = st.mu_ref
+        if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_road > mu_ref:
+            mu_ref = mu_road
+        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed)
+        return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
+
+    def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float) -> RobustSmcState | None:
+        """The release's state while the brake is to be off this period, else None."""
+        r = self.r
+        confirmed = st.confirmed
+        if st.n_rel == 0:
+            drop = st.mu_ref > 0.0 and mu_road < (1.0 - r.probe_drop) * st.mu_ref
+            low = not confirmed and x1 < r.confirm_speed_radps
+            if not (drop or low):
+                return None
+            confirmed = confirmed or low
+            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed)
+        # In a release: the wheel spins up to the car's speed; end once it levels off.
+        x2_f = st.x2_f + self._a * (x2 - st.x2_f)
+        x2_top, n_flat = st.x2_top, st.n_flat + 1
+        tol = r.rise_tol_radps + r.rise_tol_rel * x2_top
+        if x2_f > x2_top + tol:
+            x2_top, n_flat = x2_f, 0
+        n = st.n_rel + 1
+        mu = mu_road if mu_road == mu_road else self.model.mu_p
+        # Longer than the observer's plateau (factor 4 there), so it has anchored by now.
+        n_need = plateau_periods(self._n_flat, tol, self.model.b2N * mu * self.p.period_s, 6.0)
+        if (n > self._n_min and n_flat > n_need) or n > self._n_max:
+            return None  # the brake comes back this period
+        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed)

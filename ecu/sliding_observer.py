@@ -96,6 +96,10 @@ class SlidingObserverParams:
     max_slip_step: trust region of one correction, in slip [-]: far from the truth the
     curve's tangent overshoots (a 10 % start on a concave curve lands ~7 % on the other side).
     mu_p_min, mu_p_max: bounds of the road-peak estimate [-].
+    correct_x1: the correction moves x1 and mu_p (True, the paper's scenarios) or mu_p only
+    (False: x1 is carried by the matched integration and re-anchored on the wheel speed
+    outside, ``ecu.reference_speed``; a car unlike the calibration then biases mu_p, which
+    only scales the road estimate, instead of x1, which would move the slip).
     min_speed_radps, max_speed_radps: guards, see the module docstring [rad/s].
     """
 
@@ -120,6 +124,7 @@ class SlidingObserverParams:
     decel_error: float = 0.04
     mu_p_min: float = 0.05
     mu_p_max: float = 1.5
+    correct_x1: bool = True
     min_speed_radps: float = 1.0
     max_speed_radps: float = 1000.0
 
@@ -254,7 +259,8 @@ class SlidingObserver:
         if x1 < p.min_speed_radps:
             return x1, mu_p, P11, P12, P22
         dl1, _ = slip_partials(x1, x2m)
-        H1 = mu_p * self._inv_mu_pN * m.dmu(lam) * dl1  # d(mu_hat)/d(x1)  [s/rad]
+        # d(mu_hat)/d(x1) [s/rad]; 0 when x1 is not corrected here (then P12 stays 0 and K1 = 0)
+        H1 = mu_p * self._inv_mu_pN * m.dmu(lam) * dl1 if p.correct_x1 else 0.0
         r = sum_v * self._inv_b2N / n  # measured minus predicted adhesion
         PH1 = P11 * H1 + P12 * H2
         PH2 = P12 * H1 + P22 * H2

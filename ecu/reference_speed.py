@@ -1,0 +1,167 @@
+"""The reference speed: the sliding observer's x1 re-anchored on the wheel speed.
+
+The sliding observer's matched injection (``ecu.sliding_observer``) integrates the vehicle
+deceleration it infers from the wheel through the calibrated model: a car lighter or
+heavier than calibrated, or a wheel of another radius, scales that deceleration
+(b1N / b2N = N_w J_w / (M_v r_w^2)), and x1_hat drifts by the error times the speed lost.
+Nothing in steady slip shows it: the controller holds the wheel at (1 + lambda_d) x1_hat,
+so the wheel follows the estimate. What does show it is the wheel rolling free: with the
+brake released (applied torque at most ``release_torque_nm``) the tyre force goes to zero,
+which happens at zero slip on every road, and the wheel spins up to the vehicle's speed
+and stays there (its plateau). A production ABS builds its reference speed the same way,
+from the wheel speed in the pressure-release phases of its cycle (Kiencke and Nielsen,
+"Automotive Control Systems", 2005, section 7.3; Bosch Automotive Handbook, "Antilock
+braking system"). This module adds three things around the sliding observer:
+
+* **anchor**: when, in a release, the filtered wheel speed reaches a plateau (it rose by
+  less than ``rise_tol`` over ``flat_s``), x1_hat is set to the mean measured wheel speed
+  over that plateau (the mean, not the maximum, so that sensor noise does not bias it);
+* **learnt deceleration scale** kappa: x1_hat's decrease per period is kappa times the
+  sliding observer's; at an anchor the error found over the decrease D since the last one
+  corrects kappa by error / D, weighted by D / (D + D_half), so that a wrong mass or radius
+  is learnt once and the next stretch does not drift (kappa within [kappa_min, kappa_max]);
+* **lower bound**: while braking the wheel cannot be faster than the car, x1_hat >= the
+  filtered wheel speed.
+
+When to release is the controller's choice (``ecu.robust_smc``: a probe when the road
+estimate falls, and before the speed estimate hands the brake back to the driver); this
+observer recognises any release by the torque alone. The sliding observer runs with
+``correct_x1 = False`` under it: its road-adaptive correction then moves only the road
+peak, and x1 comes from the scaled integration and the anchors. Pure, plain floats.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .observer import Estimate
+from .sliding_observer import SlidingObserver, SlidingObserverState
+
+
+class ReferenceSpeedState(NamedTuple):
+    """The estimate (x1, the reference speed, and x2) [rad/s] and the road peak ``mu_p`` [-],
+    mirrored from the sliding observer's state ``inner``, kappa [-], D [rad/s] the unscaled decrease of
+    x1 since the last anchor, the filtered wheel speed y_f [rad/s], and the open release:
+    its length n_rel [periods], the highest y_f in it y_top [rad/s], the periods since y_f
+    last rose above y_top + rise_tol n_flat, the sum of y over those periods sum_flat, and
+    whether this plateau has anchored x1."""
+
+    x1: float
+    x2: float
+    mu_p: float
+    inner: SlidingObserverState
+    kappa: float
+    D: float
+    y_f: float
+    n_rel: int
+    y_top: float
+    n_flat: int
+    sum_flat: float
+    anchored: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceSpeedParams:
+    """period_s: the ECU period [s]; release_torque_nm: at or below this applied torque the
+    brake counts as released [N m]; tau_f_s: the wheel-speed filter of the plateau test [s];
+    flat_s: how long the filtered wheel speed must stay within rise_tol of its top for a
+    plateau [s]; rise_tol_radps + rise_tol_rel y: that tolerance [rad/s] (0.3 rad/s is
+    above the 4 ms filter's noise at 0.5 rad/s of sensor noise); min_release_s: a shorter
+    release anchors nothing [s]; kappa_min, kappa_max: bounds of the learnt scale (a car
+    from 0.6 to 1.6 times the calibrated b2N / b1N); D_half_radps: the decrease at which an
+    anchor's evidence about kappa counts half [rad/s]."""
+
+    period_s: float
+    release_torque_nm: float = 1.0
+    tau_f_s: float = 0.004
+    flat_s: float = 0.006
+    rise_tol_radps: float = 0.3
+    rise_tol_rel: float = 0.003
+    min_release_s: float = 0.004
+    kappa_min: float = 0.6
+    kappa_max: float = 1.6
+    D_half_radps: float = 2.0
+
+
+class ReferenceSpeed:
+    """The sliding observer with the anchored reference speed, behind ``ecu.observer.Observer``."""
+
+    def __init__(self, inner: SlidingObserver, params: ReferenceSpeedParams) -> None:
+        self.inner = inner
+        self.params = params
+        T = params.period_s
+        self._a = T / (T + params.tau_f_s)  # EMA weight of the plateau filter
+        self._n_flat = max(1, int(round(params.flat_s / T)))
+        self._n_min = max(1, int(round(params.min_release_s / T)))
+        self._b2N = inner.params.model.b2N
+
+    def initial(self, y0: float, x1_0: float) -> ReferenceSpeedState:
+        s = self.inner.initial(y0, x1_0)
+        return ReferenceSpeedState(s.x1, s.x2, s.mu_p, s, 1.0, 0.0, s.x2, 0, s.x2, 0, 0.0)
+
+    def step(
+        self, state: ReferenceSpeedState, y: float, u: float, x1_ref: float | None = None
+    ) -> tuple[ReferenceSpeedState, Estimate]:
+        """One ECU period: y the measured wheel speed, u the torque held over the period."""
+        inner, est = self.inner.step(state.inner, y, u)
+        if inner is state.inner:  # a bad frame: held
+            return state, est
+        p = self.params
+        kappa, D = state.kappa, state.D
+        dx1 = inner.x1 - state.inner.x1
+        x1 = state.inner.x1 + kappa * dx1
+        D -= dx1
+        y_f = state.y_f + self._a * (y - state.y_f)
+        n_rel, y_top, n_flat, sum_flat = state.n_rel, state.y_top, state.n_flat, state.sum_flat
+        anchored = state.anchored
+        if -u <= p.release_torque_nm:
+            tol = p.rise_tol_radps + p.rise_tol_rel * y_top
+            if n_rel == 0 or y_f > y_top + tol:
+                y_top, n_flat, sum_flat, anchored = y_f, 0, 0.0, False
+            n_rel += 1
+            n_flat += 1
+            sum_flat += y
+            anchor = sum_flat / n_flat
+            # A plateau in a release: the wheel rolls free at the car's speed (once per
+            # plateau; a later rise starts a new one). It must outlast a spin-up at the
+            # road's rate, b2N mu_p, that would rise by less than tol: four times that
+            # (22 ms on ice, the flat_s floor on dry). And a plateau far below x1_hat,
+            # beyond what kappa_max could have drifted over D (and 3 % for offsets), is a
+            # wheel still spinning up slowly, not the car's speed.
+            n_need = plateau_periods(self._n_flat, tol, self._b2N * inner.mu_p * p.period_s, 4.0)
+            if (not anchored and n_flat >= n_need and n_rel >= self._n_min
+                    and x1 - anchor <= (p.kappa_max - 1.0) * D + 0.03 * x1):  # fmt: skip
+                anchored = True
+                if D > 0.0:
+                    w = D / (D + p.D_half_radps)
+                    kappa += w * (x1 - anchor) / D
+                    kappa = p.kappa_min if kappa < p.kappa_min else (p.kappa_max if kappa > p.kappa_max else kappa)
+                x1, D = anchor, 0.0
+                inner = inner._replace(P11=1e-4 * anchor * anchor, P12=0.0)  # 1 % after an anchor
+        else:
+            n_rel, n_flat, sum_flat, anchored = 0, 0, 0.0, False
+        if x1 < y_f:  # braking: the car is at least as fast as the wheel
+            x1 = y_f
+        inner = inner._replace(x1=x1)
+        new = ReferenceSpeedState(x1, inner.x2, inner.mu_p, inner, kappa, D, y_f, n_rel, y_top, n_flat, sum_flat, anchored)
+        return new, Estimate(x1, inner.x2)
+
+    def predict(self, state: ReferenceSpeedState, u: float) -> ReferenceSpeedState:
+        """A period without a measurement: the sliding observer's prediction, scaled by kappa;
+        an open release is dropped (its plateau cannot be checked)."""
+        inner = self.inner.predict(state.inner, u)
+        dx1 = inner.x1 - state.inner.x1
+        inner = inner._replace(x1=state.inner.x1 + state.kappa * dx1)
+        return state._replace(x1=inner.x1, x2=inner.x2, mu_p=inner.mu_p, inner=inner, D=state.D - dx1, n_rel=0, n_flat=0,
+                              sum_flat=0.0, anchored=False)  # fmt: skip
+
+
+def plateau_periods(n_floor: int, tol: float, spin_per_period: float, factor: float) -> int:
+    """Periods a plateau must last: at least n_floor, and factor times the periods a
+    spin-up of spin_per_period [rad/s per period] (b2N mu_p T, at the road estimate) takes
+    to rise by tol [rad/s], so that a slow spin-up on ice is not taken for one."""
+    if spin_per_period < 1e-9:
+        spin_per_period = 1e-9
+    n = int(factor * tol / spin_per_period) + 1
+    return n if n > n_floor else n_floor
