@@ -93,7 +93,7 @@ def _feedback(doc: Document, controller: str) -> tuple[str, bool]:
     return kind, observers_config.reference(o, kind, controller) == "anchored"
 
 
-def _observer(doc: Document, params: SlidingControllerParams, controller: str) -> tuple[str, Observer, float]:
+def _observer(doc: Document, params: SlidingControllerParams, controller: str, act: ActuatorData) -> tuple[str, Observer, float]:
     """The feedback and the factor of the observers' first x1 guess over the first wheel speed."""
     from . import observers_config
 
@@ -105,7 +105,8 @@ def _observer(doc: Document, params: SlidingControllerParams, controller: str) -
         o.done()
         return kind, StateFeedback(), guess
 
-    return kind, observers_config.build(kind, o, params, read_vehicle(ecu_belief(doc)), anchored), guess
+    return kind, observers_config.build(kind, o, params, read_vehicle(ecu_belief(doc)), anchored,
+                                       act.tau_s + act.dead_time_s), guess  # fmt: skip
 
 
 def _controller(kind: str, c: Section, params: SlidingControllerParams, act: ActuatorData, r_w: float,
@@ -155,7 +156,7 @@ def ecu_config(doc: Document) -> EcuConfig:
     controller = _controller(kind, c, params, act, veh.r_w, anchored)
     schedule = _schedule(c)
     c.done()
-    feedback, observer, guess = _observer(doc, params, kind)
+    feedback, observer, guess = _observer(doc, params, kind, act)
     e = doc.section("ecu")
     ecu_params = EcuParams(
         period_s=run.period_s,

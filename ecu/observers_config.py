@@ -39,9 +39,11 @@ def reference(o: Section, kind: str, controller: str) -> str:
     return ref
 
 
-def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData, anchored: bool = False) -> Observer:
+def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData, anchored: bool = False,
+          believed_lag_s: float = 0.0) -> Observer:  # fmt: skip
     """The observer of ``kind`` ("ekf" or "sliding") with its keys read from ``o``;
-    ``anchored``: the sliding observer under the reference-speed logic."""
+    ``anchored``: the sliding observer under the reference-speed logic, which is told the
+    brake's believed lag and dead time ``believed_lag_s``."""
     mu_p = o.number("mu_p_model", ctrl.mu_p_nominal, positive=True, max=2.0)
     lambda_p = o.number("lambda_p_model", ctrl.lambda_p, min=0.01, max=1.0)
     model = nominal_model(veh, mu_p, lambda_p)
@@ -75,5 +77,5 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
     )
     o.done()
     if anchored:
-        return ReferenceSpeed(SlidingObserver(sp), ReferenceSpeedParams(T))
+        return ReferenceSpeed(SlidingObserver(sp), ReferenceSpeedParams(T, torque_lag_s=believed_lag_s))
     return SlidingObserver(sp)

@@ -45,7 +45,8 @@ class ReferenceSpeedState(NamedTuple):
     x1 since the last anchor, the filtered wheel speed y_f [rad/s], and the open release:
     its length n_rel [periods], the highest y_f in it y_top [rad/s], the periods since y_f
     last rose above y_top + rise_tol n_flat, the sum of y over those periods sum_flat, and
-    whether this plateau has anchored x1."""
+    whether this plateau has anchored x1; u_f [N m] the torque as the brake is believed to
+    apply it (the request through the lag torque_lag_s)."""
 
     x1: float
     x2: float
@@ -59,6 +60,7 @@ class ReferenceSpeedState(NamedTuple):
     n_flat: int
     sum_flat: float
     anchored: bool = False
+    u_f: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +72,10 @@ class ReferenceSpeedParams:
     above the 4 ms filter's noise at 0.5 rad/s of sensor noise); min_release_s: a shorter
     release anchors nothing [s]; kappa_min, kappa_max: bounds of the learnt scale (a car
     from 0.6 to 1.6 times the calibrated b2N / b1N); D_half_radps: the decrease at which an
-    anchor's evidence about kappa counts half [rad/s]."""
+    anchor's evidence about kappa counts half [rad/s]; torque_lag_s: the first-order lag
+    through which the sliding observer is given the requested torque [s]: the brake's
+    believed lag and dead time (a margin for an unknown lag made the nominal stops
+    longer: 1.017 against 1.006 on dry)."""
 
     period_s: float
     release_torque_nm: float = 1.0
@@ -82,6 +87,7 @@ class ReferenceSpeedParams:
     kappa_min: float = 0.6
     kappa_max: float = 1.6
     D_half_radps: float = 2.0
+    torque_lag_s: float = 0.0
 
 
 class ReferenceSpeed:
@@ -95,6 +101,7 @@ class ReferenceSpeed:
         self._n_flat = max(1, int(round(params.flat_s / T)))
         self._n_min = max(1, int(round(params.min_release_s / T)))
         self._b2N = inner.params.model.b2N
+        self._b = T / (T + params.torque_lag_s)
 
     def initial(self, y0: float, x1_0: float) -> ReferenceSpeedState:
         s = self.inner.initial(y0, x1_0)
@@ -104,7 +111,8 @@ class ReferenceSpeed:
         self, state: ReferenceSpeedState, y: float, u: float, x1_ref: float | None = None
     ) -> tuple[ReferenceSpeedState, Estimate]:
         """One ECU period: y the measured wheel speed, u the torque held over the period."""
-        inner, est = self.inner.step(state.inner, y, u)
+        u_f = state.u_f + self._b * (u - state.u_f) if u == u else state.u_f
+        inner, est = self.inner.step(state.inner, y, u_f)
         if inner is state.inner:  # a bad frame: held
             return state, est
         p = self.params
@@ -144,17 +152,19 @@ class ReferenceSpeed:
         if x1 < y_f:  # braking: the car is at least as fast as the wheel
             x1 = y_f
         inner = inner._replace(x1=x1)
-        new = ReferenceSpeedState(x1, inner.x2, inner.mu_p, inner, kappa, D, y_f, n_rel, y_top, n_flat, sum_flat, anchored)
+        new = ReferenceSpeedState(x1, inner.x2, inner.mu_p, inner, kappa, D, y_f, n_rel, y_top, n_flat, sum_flat, anchored,
+                                 u_f)  # fmt: skip
         return new, Estimate(x1, inner.x2)
 
     def predict(self, state: ReferenceSpeedState, u: float) -> ReferenceSpeedState:
         """A period without a measurement: the sliding observer's prediction, scaled by kappa;
         an open release is dropped (its plateau cannot be checked)."""
-        inner = self.inner.predict(state.inner, u)
+        u_f = state.u_f + self._b * (u - state.u_f) if u == u else state.u_f
+        inner = self.inner.predict(state.inner, u_f)
         dx1 = inner.x1 - state.inner.x1
         inner = inner._replace(x1=state.inner.x1 + state.kappa * dx1)
         return state._replace(x1=inner.x1, x2=inner.x2, mu_p=inner.mu_p, inner=inner, D=state.D - dx1, n_rel=0, n_flat=0,
-                              sum_flat=0.0, anchored=False)  # fmt: skip
+                              sum_flat=0.0, anchored=False, u_f=u_f)  # fmt: skip
 
 
 def plateau_periods(n_floor: int, tol: float, spin_per_period: float, factor: float) -> int:
