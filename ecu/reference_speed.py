@@ -21,7 +21,9 @@ braking system"). This module adds three things around the sliding observer:
   corrects kappa by error / D, weighted by D / (D + D_half), so that a wrong mass or radius
   is learnt once and the next stretch does not drift (kappa within [kappa_min, kappa_max]);
 * **lower bound**: while braking the wheel cannot be faster than the car, x1_hat >= the
-  filtered wheel speed.
+  filtered wheel speed;
+* **road estimate held in releases**: near zero slip the force is near zero on every road,
+  so the sliding observer's road peak is not corrected while the brake is off.
 
 When to release is the controller's choice (``ecu.robust_smc``: a probe when the road
 estimate falls, and before the speed estimate hands the brake back to the driver); this
@@ -124,6 +126,10 @@ class ReferenceSpeed:
         n_rel, y_top, n_flat, sum_flat = state.n_rel, state.y_top, state.n_flat, state.sum_flat
         anchored = state.anchored
         if -u <= p.release_torque_nm:
+            # Near zero slip the force is near zero on every road: a release says nothing
+            # about the road's peak, and with a noisy wheel speed it would drag it down.
+            old = state.inner
+            inner = inner._replace(mu_p=old.mu_p, P12=old.P12, P22=old.P22)
             tol = p.rise_tol_radps + p.rise_tol_rel * y_top
             if n_rel == 0 or y_f > y_top + tol:
                 y_top, n_flat, sum_flat, anchored = y_f, 0, 0.0, False

@@ -69,13 +69,19 @@ class RobustSmcParams:
     the brake's lag and dead time) and unknown_delay_s the margin for the one it does not
     know; q_max_T bounds q T, qL_max bounds q times the loop delay; ki_over_q2 the integral
     gain ki = ki_over_q2 q^2; min_target the least |lambda_d| taken from the road estimate.
-    Probes (module doc): probe on/off; probe_drop the fall of the road estimate that starts
-    one [-]; confirm_speed_radps the speed estimate below which one confirms it [rad/s];
-    settle_s how long after a probe (or the start) the slip must be on target before the
-    road estimate counts as the reference [s]; tau_f_s, flat_s, rise_tol_radps,
+    Probes (module doc): probe on/off; probe_drop (relative) and probe_drop_abs (absolute)
+    the fall of the road estimate that starts one [-]; confirm_speed_radps the speed estimate below which one confirms it [rad/s];
+    settle_s how long after a probe (or the start) before the road estimate counts as the
+    reference [s] (the filtered estimate has converged from the model's 0.7 by then); tau_f_s, flat_s, rise_tol_radps,
     rise_tol_rel the plateau test on the wheel speed, as ``ecu.reference_speed``'s (flat_s
     longer than the observer's, so the observer has its plateau when the brake comes
-    back); min_release_s, max_release_s the bounds of a release [s]."""
+    back); min_release_s, max_release_s the bounds of a release [s]. floor_mu: with
+    probes, outside a release the request never falls below the torque that holds this
+    adhesion on the nominal wheel, b2N floor_mu / b3 (0.03: 60 % of ice's peak, so a wheel
+    on ice still spins up under it): an estimate gone wrong cannot leave the brake off
+    while the car rolls. mu_tau_s: the filter of the road estimate for the fall test [s]
+    (sensor noise makes the estimate itself jitter); probe_gap_s: the least time between
+    two probes on a fall [s]."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -90,23 +96,28 @@ class RobustSmcParams:
     ki_over_q2: float = 0.5
     probe: bool = False
     probe_drop: float = 0.1
+    probe_drop_abs: float = 0.005
     confirm_speed_radps: float = 0.0
-    settle_s: float = 0.1
+    settle_s: float = 0.5
     tau_f_s: float = 0.004
     flat_s: float = 0.010
     rise_tol_radps: float = 0.3
     rise_tol_rel: float = 0.003
     min_release_s: float = 0.004
     max_release_s: float = 0.4
+    floor_mu: float = 0.03
+    mu_tau_s: float = 0.2
+    probe_gap_s: float = 0.5
 
 
 class RobustSmcState:
     """z the integral's contribution [N m]; n_rel the periods of the open release (0: none);
     n_ok the periods since the last probe; mu_ref the best road estimate since the slip
     settled (0: none yet); x2_f, x2_top, n_flat the plateau test on the wheel speed [rad/s];
-    confirmed: the low-speed confirmation was made."""
+    confirmed: the low-speed confirmation was made; mu_f the road estimate filtered over
+    mu_tau_s, which the fall is judged on (0: none yet)."""
 
-    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed")
+    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f")
 
     z: float
     n_rel: int
@@ -116,9 +127,10 @@ class RobustSmcState:
     x2_top: float
     n_flat: int
     confirmed: bool
+    mu_f: float
 
     def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
-                 x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False) -> None:  # fmt: skip
+                 x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0) -> None:  # fmt: skip
         self.z = z
         self.n_rel = n_rel
         self.n_ok = n_ok
@@ -127,6 +139,7 @@ class RobustSmcState:
         self.x2_top = x2_top
         self.n_flat = n_flat
         self.confirmed = confirmed
+        self.mu_f = mu_f
 
 
 class RobustSmc:
@@ -150,6 +163,8 @@ class RobustSmc:
         self._n_flat = max(1, int(round(r.flat_s / T)))
         self._n_min = max(1, int(round(r.min_release_s / T)))
         self._n_max = max(self._n_min, int(round(r.max_release_s / T)))
+        self._n_gap = max(1, int(round(r.probe_gap_s / T)))
+        self._c = T / (T + r.mu_tau_s)
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -191,11 +206,15 @@ class RobustSmc:
         z = st.z
         if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
             z += p.period_s * gain * self.ki * s
-        brake = 0.0 if brake < 0.0 else (lim if brake > lim else brake)
-        mu_ref = st.mu_ref
-        if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_road > mu_ref:
-            mu_ref = mu_road
-        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed)
+        floor = m.b2N * r.floor_mu / m.b3 if r.probe else 0.0
+        floor = lim if floor > lim else floor
+        brake = floor if brake < floor else (lim if brake > lim else brake)
+        mu_ref, mu_f = st.mu_ref, st.mu_f
+        if mu_road == mu_road:  # unfiltered until settled: it converges from the model's peak then
+            mu_f = mu_road if st.n_ok < self._n_settle else mu_f + self._c * (mu_road - mu_f)
+        if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_f > mu_ref:
+            mu_ref = mu_f
+        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f)
         return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
 
     def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float) -> RobustSmcState | None:
@@ -203,12 +222,15 @@ class RobustSmc:
         r = self.r
         confirmed = st.confirmed
         if st.n_rel == 0:
-            drop = st.mu_ref > 0.0 and mu_road < (1.0 - r.probe_drop) * st.mu_ref
+            # The fall: probe_drop of the reference, plus an absolute floor, probe_drop_abs,
+            # for the estimate's noise (the wheel's acceleration noise over b2N), which
+            # on ice is a large fraction of the road's 0.05.
+            drop = st.mu_ref > 0.0 and st.mu_f < (1.0 - r.probe_drop) * st.mu_ref - r.probe_drop_abs and st.n_ok >= self._n_gap
             low = not confirmed and x1 < r.confirm_speed_radps
             if not (drop or low):
                 return None
             confirmed = confirmed or low
-            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed)
+            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f)
         # In a release: the wheel spins up to the car's speed; end once it levels off.
         x2_f = st.x2_f + self._a * (x2 - st.x2_f)
         x2_top, n_flat = st.x2_top, st.n_flat + 1
@@ -221,4 +243,4 @@ class RobustSmc:
         n_need = plateau_periods(self._n_flat, tol, self.model.b2N * mu * self.p.period_s, 6.0)
         if (n > self._n_min and n_flat > n_need) or n > self._n_max:
             return None  # the brake comes back this period
-        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed)
+        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f)
