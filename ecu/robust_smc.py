@@ -81,7 +81,10 @@ class RobustSmcParams:
     on ice still spins up under it): an estimate gone wrong cannot leave the brake off
     while the car rolls. mu_tau_s: the filter of the road estimate for the fall test [s]
     (sensor noise makes the estimate itself jitter); probe_gap_s: the least time between
-    two probes on a fall [s]."""
+    two probes on a fall [s]; floor_probe_s: a request held up by the floor this long also
+    starts a probe [s] (the law asks for less brake than any road takes, for so long that
+    the slip estimate, not the wheel, must be wrong; the road estimate cannot show it when
+    it sits at its lower bound, as on ice)."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -96,7 +99,7 @@ class RobustSmcParams:
     ki_over_q2: float = 0.5
     probe: bool = False
     probe_drop: float = 0.1
-    probe_drop_abs: float = 0.005
+    probe_drop_abs: float = 0.0025
     confirm_speed_radps: float = 0.0
     settle_s: float = 0.5
     tau_f_s: float = 0.004
@@ -108,6 +111,7 @@ class RobustSmcParams:
     floor_mu: float = 0.03
     mu_tau_s: float = 0.2
     probe_gap_s: float = 0.5
+    floor_probe_s: float = 0.3
 
 
 class RobustSmcState:
@@ -115,9 +119,10 @@ class RobustSmcState:
     n_ok the periods since the last probe; mu_ref the best road estimate since the slip
     settled (0: none yet); x2_f, x2_top, n_flat the plateau test on the wheel speed [rad/s];
     confirmed: the low-speed confirmation was made; mu_f the road estimate filtered over
-    mu_tau_s, which the fall is judged on (0: none yet)."""
+    mu_tau_s, which the fall is judged on (0: none yet); n_floor the periods the request
+    has been held up by the floor."""
 
-    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f")
+    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor")
 
     z: float
     n_rel: int
@@ -128,9 +133,11 @@ class RobustSmcState:
     n_flat: int
     confirmed: bool
     mu_f: float
+    n_floor: int
 
     def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
-                 x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0) -> None:  # fmt: skip
+                 x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0,
+                 n_floor: int = 0) -> None:  # fmt: skip
         self.z = z
         self.n_rel = n_rel
         self.n_ok = n_ok
@@ -140,6 +147,7 @@ class RobustSmcState:
         self.n_flat = n_flat
         self.confirmed = confirmed
         self.mu_f = mu_f
+        self.n_floor = n_floor
 
 
 class RobustSmc:
@@ -165,6 +173,7 @@ class RobustSmc:
         self._n_max = max(self._n_min, int(round(r.max_release_s / T)))
         self._n_gap = max(1, int(round(r.probe_gap_s / T)))
         self._c = T / (T + r.mu_tau_s)
+        self._n_floor = max(1, int(round(r.floor_probe_s / T)))
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -208,13 +217,14 @@ class RobustSmc:
             z += p.period_s * gain * self.ki * s
         floor = m.b2N * r.floor_mu / m.b3 if r.probe else 0.0
         floor = lim if floor > lim else floor
+        n_floor = st.n_floor + 1 if brake < floor else 0
         brake = floor if brake < floor else (lim if brake > lim else brake)
         mu_ref, mu_f = st.mu_ref, st.mu_f
         if mu_road == mu_road:  # unfiltered until settled: it converges from the model's peak then
             mu_f = mu_road if st.n_ok < self._n_settle else mu_f + self._c * (mu_road - mu_f)
         if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_f > mu_ref:
             mu_ref = mu_f
-        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f)
+        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor)
         return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
 
     def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float) -> RobustSmcState | None:
@@ -227,7 +237,7 @@ class RobustSmc:
             # on ice is a large fraction of the road's 0.05.
             drop = st.mu_ref > 0.0 and st.mu_f < (1.0 - r.probe_drop) * st.mu_ref - r.probe_drop_abs and st.n_ok >= self._n_gap
             low = not confirmed and x1 < r.confirm_speed_radps
-            if not (drop or low):
+            if not (drop or low or st.n_floor >= self._n_floor):
                 return None
             confirmed = confirmed or low
             return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f)
