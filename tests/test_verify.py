@@ -132,12 +132,42 @@ def test_bad_flags_get_one_line_errors(argv, words, capsys, tmp_path):
     assert words in err and "\n" not in err
 
 
-@pytest.mark.parametrize("surface", ["dry", "wet"])
-@pytest.mark.parametrize("name", ["nominal", "J_w -10 %", "J_w +10 %", "ECU period 10 ms"])
-def test_envelope_corners_that_hold(surface, name):
-    """The corners of issue 12's envelope the SMC holds today (README, "Robustness envelope"):
-    the stop completes, no lock above 15 km/h beyond 0.1 s, within 10 % of the limit."""
+def _holds(surface: str, name: str) -> None:
     from tools.verify.envelope import CORNERS, corner
 
     stopped, lock, ratio = corner(surface, CORNERS[name])
-    assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio <= 1.10
+    assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio <= 1.10, (stopped, lock, ratio)
+
+
+# The worst corners the SMC holds (README, "Robustness envelope"): before the anchored
+# reference speed each of these did not stop or locked the wheel for seconds.
+@pytest.mark.parametrize("surface,name", [
+    ("snow", "mass -20 %"),
+    ("ice", "mass +30 %"),
+    ("wet", "noise 0.5 rad/s"),
+    ("snow", "48-tooth wheel"),
+    ("snow", "ECU period 10 ms"),
+])  # fmt: skip
+def test_envelope_worst_corners_hold(surface, name):
+    """The stop completes, no lock above 15 km/h beyond 0.1 s, within 10 % of the limit."""
+    _holds(surface, name)
+
+
+# Measured not to hold yet (README, "Robustness envelope"): strict, so a change that makes
+# one hold, or breaks another, shows here.
+FAILING = {("dry", "lag 20 ms + dead 5 ms"), ("wet", "lag 20 ms + dead 5 ms"), ("snow", "lag 20 ms + dead 5 ms"),
+           ("ice", "lag 20 ms + dead 5 ms"), ("wet", "48-tooth wheel")}  # fmt: skip
+
+
+def _grid() -> list:
+    from tools.verify.envelope import CORNERS, SURFACES
+
+    return [pytest.param(s, n, marks=pytest.mark.xfail(strict=True, reason="measured outside the envelope"))
+            if (s, n) in FAILING else (s, n) for n in CORNERS for s in SURFACES]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surface,name", _grid())
+def test_envelope_full_grid(surface, name):
+    """Every corner of tools/verify/envelope.py on every surface."""
+    _holds(surface, name)
