@@ -112,6 +112,8 @@ class RobustSmcParams:
     mu_tau_s: float = 0.2
     probe_gap_s: float = 0.5
     floor_probe_s: float = 0.3
+    reach_boost: bool = True
+    confirm_below_mu: float = 0.4
 
 
 class RobustSmcState:
@@ -166,6 +168,11 @@ class RobustSmc:
             q = r.q_max_T / T
         self.q = q
         self.ki = r.ki_over_q2 * q * q
+        # Reaching from short of the target (the wheel rolls too freely: its slip dynamics
+        # are stable there) at the rate the believed delay allows, without the margin for an
+        # unknown one: the stop's first tens of milliseconds count most.
+        Lb = T + r.delay_s
+        self.q_reach = min(r.qL_max / Lb, r.q_max_T / T) if r.reach_boost else 0.0
         self._a = T / (T + r.tau_f_s)
         self._n_settle = max(1, int(round(r.settle_s / T)))
         self._n_flat = max(1, int(round(r.flat_s / T)))
@@ -211,6 +218,8 @@ class RobustSmc:
         sw = s / r.phi if -r.phi < s < r.phi else (1.0 if s > 0.0 else -1.0)
         gain = x1c / m.b3
         brake = t_ff + gain * (self.q * s + r.eps * sw) + st.z
+        if s > r.phi and r.probe:
+            brake += gain * self.q_reach * (s - r.phi)
         saturated = brake < 0.0 or brake > lim
         z = st.z
         if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
@@ -236,7 +245,10 @@ class RobustSmc:
             # for the estimate's noise (the wheel's acceleration noise over b2N), which
             # on ice is a large fraction of the road's 0.05.
             drop = st.mu_ref > 0.0 and st.mu_f < (1.0 - r.probe_drop) * st.mu_ref - r.probe_drop_abs and st.n_ok >= self._n_gap
-            low = not confirmed and x1 < r.confirm_speed_radps
+            # Only on a low road: on a high one a speed estimate drifted low deepens the slip
+            # past the peak, where the force falls and the fall test sees it; ice's and
+            # snow's curves are flat there.
+            low = not confirmed and x1 < r.confirm_speed_radps and st.mu_f < r.confirm_below_mu
             if not (drop or low or st.n_floor >= self._n_floor):
                 return None
             confirmed = confirmed or low
