@@ -74,6 +74,7 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
         adapt=o.flag("adapt", d2.adapt),
         period_s=T,
         correct_x1=not anchored,
+        gate=float("inf") if anchored else d2.gate,
     )
     o.done()
     if anchored:

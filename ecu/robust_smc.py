@@ -84,7 +84,11 @@ class RobustSmcParams:
     two probes on a fall [s]; floor_probe_s: a request held up by the floor this long also
     starts a probe [s] (the law asks for less brake than any road takes, for so long that
     the slip estimate, not the wheel, must be wrong; the road estimate cannot show it when
-    it sits at its lower bound, as on ice)."""
+    it sits at its lower bound, as on ice), unless the slip is coming back meanwhile (a
+    wheel recovering from a deep slip); road_tau_s: with probes, the road estimate reaches
+    the target and the equivalent control through this filter [s] (a brake slower than
+    believed makes an application look like a force jump for a few periods, and the
+    estimate spikes to its bound; the spike would ask for the brake's full torque)."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -114,6 +118,7 @@ class RobustSmcParams:
     floor_probe_s: float = 0.3
     reach_boost: bool = True
     confirm_below_mu: float = 0.4
+    road_tau_s: float = 0.02
 
 
 class RobustSmcState:
@@ -122,9 +127,11 @@ class RobustSmcState:
     settled (0: none yet); x2_f, x2_top, n_flat the plateau test on the wheel speed [rad/s];
     confirmed: the low-speed confirmation was made; mu_f the road estimate filtered over
     mu_tau_s, which the fall is judged on (0: none yet); n_floor the periods the request
-    has been held up by the floor."""
+    has been held up by the floor, s_floor the sliding variable when that began; mu_c the
+    road estimate the target and the equivalent control use, filtered over road_tau_s
+    (0: none yet)."""
 
-    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor")
+    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor", "s_floor", "mu_c")
 
     z: float
     n_rel: int
@@ -136,10 +143,12 @@ class RobustSmcState:
     confirmed: bool
     mu_f: float
     n_floor: int
+    s_floor: float
+    mu_c: float
 
     def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
                  x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0,
-                 n_floor: int = 0) -> None:  # fmt: skip
+                 n_floor: int = 0, s_floor: float = 0.0, mu_c: float = 0.0) -> None:  # fmt: skip
         self.z = z
         self.n_rel = n_rel
         self.n_ok = n_ok
@@ -150,6 +159,8 @@ class RobustSmcState:
         self.confirmed = confirmed
         self.mu_f = mu_f
         self.n_floor = n_floor
+        self.s_floor = s_floor
+        self.mu_c = mu_c
 
 
 class RobustSmc:
@@ -181,6 +192,7 @@ class RobustSmc:
         self._n_gap = max(1, int(round(r.probe_gap_s / T)))
         self._c = T / (T + r.mu_tau_s)
         self._n_floor = max(1, int(round(r.floor_probe_s / T)))
+        self._e = T / (T + r.road_tau_s)
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -204,6 +216,10 @@ class RobustSmc:
             lim = 0.0
         x1c = x1 if x1 > MIN_SPEED_RADPS else MIN_SPEED_RADPS
         lam = slip(x1, x2)
+        mu_c = st.mu_c
+        if r.probe and mu_road == mu_road:
+            mu_c = mu_road if mu_c == 0.0 else mu_c + self._e * (mu_road - mu_c)
+            mu_road = mu_c
         lam_d = self.target(lambda_d, mu_road)
         s = lam - lam_d
         scale = mu_road / m.mu_p if mu_road == mu_road else 1.0
@@ -219,7 +235,10 @@ class RobustSmc:
         gain = x1c / m.b3
         brake = t_ff + gain * (self.q * s + r.eps * sw) + st.z
         if s > r.phi and r.probe:
-            brake += gain * self.q_reach * (s - r.phi)
+            # At most the equilibrium torque again: an unknown brake lag then overshoots
+            # by (boost / J_w) x lag, not by the brake's full torque.
+            boost = gain * self.q_reach * (s - r.phi)
+            brake += boost if boost < t_ff else (t_ff if t_ff > 0.0 else 0.0)
         saturated = brake < 0.0 or brake > lim
         z = st.z
         if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
@@ -227,13 +246,14 @@ class RobustSmc:
         floor = m.b2N * r.floor_mu / m.b3 if r.probe else 0.0
         floor = lim if floor > lim else floor
         n_floor = st.n_floor + 1 if brake < floor else 0
+        s_floor = s if st.n_floor == 0 else st.s_floor
         brake = floor if brake < floor else (lim if brake > lim else brake)
         mu_ref, mu_f = st.mu_ref, st.mu_f
         if mu_road == mu_road:  # unfiltered until settled: it converges from the model's peak then
             mu_f = mu_road if st.n_ok < self._n_settle else mu_f + self._c * (mu_road - mu_f)
         if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_f > mu_ref:
             mu_ref = mu_f
-        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor)
+        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor, s_floor, mu_c)
         return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
 
     def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float) -> RobustSmcState | None:
@@ -249,10 +269,11 @@ class RobustSmc:
             # past the peak, where the force falls and the fall test sees it; ice's and
             # snow's curves are flat there.
             low = not confirmed and x1 < r.confirm_speed_radps and st.mu_f < r.confirm_below_mu
-            if not (drop or low or st.n_floor >= self._n_floor):
+            stuck = st.n_floor >= self._n_floor and s <= st.s_floor + 0.01
+            if not (drop or low or stuck):
                 return None
             confirmed = confirmed or low
-            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f)
+            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f, 0, 0.0, st.mu_c)
         # In a release: the wheel spins up to the car's speed; end once it levels off.
         x2_f = st.x2_f + self._a * (x2 - st.x2_f)
         x2_top, n_flat = st.x2_top, st.n_flat + 1
@@ -265,4 +286,4 @@ class RobustSmc:
         n_need = plateau_periods(self._n_flat, tol, self.model.b2N * mu * self.p.period_s, 6.0)
         if (n > self._n_min and n_flat > n_need) or n > self._n_max:
             return None  # the brake comes back this period
-        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f)
+        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f, 0, 0.0, st.mu_c)
