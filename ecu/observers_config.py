@@ -75,6 +75,7 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
         period_s=T,
         correct_x1=not anchored,
         gate=float("inf") if anchored else d2.gate,
+        q_mu_p=1e-3 if anchored else d2.q_mu_p,
     )
     o.done()
     if anchored:

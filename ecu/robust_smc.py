@@ -102,7 +102,7 @@ class RobustSmcParams:
     qL_max: float = 1.0
     ki_over_q2: float = 0.5
     probe: bool = False
-    probe_drop: float = 0.1
+    probe_drop: float = 0.05
     probe_drop_abs: float = 0.0025
     confirm_speed_radps: float = 0.0
     settle_s: float = 0.5
