@@ -1,15 +1,22 @@
 """The robustness envelope of issue 12, one corner at a time: the plant varied, the ECU's
 calibration at nominal, the sliding observer in the loop; per corner and surface whether
-the stop completes, the longest lock above 15 km/h and the stop against the limit with drag.
+the stop completes, the longest lock above 15 km/h and the stop against the limit with drag
+(for an adhesion jump, the limit of a car at the first road's peak until the jump and the
+second's after it).
 
     python -m tools.verify.envelope [SURFACE ...]
+
+The surfaces are Burckhardt's four and the paper's curve on a 0.8 road at the ends of the
+envelope's peak slip, lambda_p 0.06 and 0.30.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 from scenarios.overrides import load_with
+from scenarios.reader import Document
 from tools.analysis import metrics
 from tools.sim.offline import bus_quantiser, simulate
 
@@ -28,16 +35,58 @@ CORNERS: dict[str, tuple[str, ...]] = {
     "ECU period 10 ms": ('run.period="10 ms"',),
     "noise 0.5 rad/s": ('sensor.noise_std="0.5 rad/s"',),
     "48-tooth wheel": ("sensor.teeth=48",),
+    # Adhesion jumps both ways at 1 s, as the sweep's envelope draws them (end time long
+    # enough for the rest of the stop at 0.2).
+    "jump to 0.2 at 1 s": ('road.segment=[{start = "1 s", end = "1000 s", mu_peak = 0.2}]', 'run.end_time="60 s"'),
+    "jump to 0.9 at 1 s": ('road.segment=[{start = "1 s", end = "1000 s", mu_peak = 0.9}]', 'run.end_time="60 s"'),
 }
-SURFACES = ("dry", "wet", "snow", "ice")
+# A surface: the built-in scenario, and the paper's curve in place of its [tyre] (None: its own).
+PAPER_ROAD = 0.8
+SURFACE_TYRES: dict[str, dict[str, object] | None] = {
+    "dry": None, "wet": None, "snow": None, "ice": None,
+    "paper 0.06": {"model": "paper", "lambda_p": 0.06}, "paper 0.30": {"model": "paper", "lambda_p": 0.30},
+}  # fmt: skip
+SURFACES = tuple(SURFACE_TYRES)
+
+
+def limit_jump_m(v0: float, mu0: float, mu1: float, t_jump: float, g: float, c: float) -> float:
+    """The shortest stop with drag (c = C_v / M_v) when the road's peak is mu0 until t_jump
+    and mu1 after it: M dv/dt = -(mu M g + C_v v^2) gives v(t) = sqrt(a/c) tan(atan(v0
+    sqrt(c/a)) - sqrt(a c) t), a = mu g, and the distance from v0 to v1
+    ln((a + c v0^2) / (a + c v1^2)) / (2 c)."""
+    a0, a1 = mu0 * g, mu1 * g
+    if c <= 0.0:
+        v1 = v0 - a0 * t_jump
+        return v0 * v0 / (2 * a0) if v1 <= 0.0 else (v0 * v0 - v1 * v1) / (2 * a0) + v1 * v1 / (2 * a1)
+    th = math.atan(v0 * math.sqrt(c / a0)) - math.sqrt(a0 * c) * t_jump
+    if th <= 0.0:
+        return math.log(1.0 + c * v0 * v0 / a0) / (2 * c)
+    v1 = math.sqrt(a0 / c) * math.tan(th)
+    return math.log((a0 + c * v0 * v0) / (a0 + c * v1 * v1)) / (2 * c) + math.log(1.0 + c * v1 * v1 / a1) / (2 * c)
+
+
+def _document(surface: str, sets: tuple[str, ...]) -> Document:
+    tyre = SURFACE_TYRES[surface]
+    base = "dry" if tyre is not None else surface
+    extra = (f"road.mu_peak={PAPER_ROAD}",) if tyre is not None else ()
+    doc = load_with(base, ['observer.feedback="sliding"', *NOMINAL, *extra, *sets])
+    if tyre is None:
+        return doc
+    data = dict(doc.data)
+    data["tyre"] = dict(tyre)  # the whole table: the paper's curve has no surface key
+    return Document(doc.path, data, doc.overrides)
 
 
 def corner(surface: str, sets: tuple[str, ...]) -> tuple[bool, float, float]:
     """(stopped, longest lock above 15 km/h [s], stop / limit with drag) of one corner."""
-    run = simulate(load_with(surface, ['observer.feedback="sliding"', *NOMINAL, *sets]), quantiser=bus_quantiser())
+    run = simulate(_document(surface, sets), quantiser=bus_quantiser())
     c, cfg = run.columns, run.plant_cfg
     veh = cfg.vehicle
-    limit = metrics.limit_with_drag_m(cfg.v0_mps, cfg.road.mu_peak, veh.g, veh.C_v, veh.M_v)
+    jumps = cfg.road.segments
+    if jumps:
+        limit = limit_jump_m(cfg.v0_mps, cfg.road.mu_peak, jumps[0].mu_peak, jumps[0].start, veh.g, veh.C_v / veh.M_v)
+    else:
+        limit = metrics.limit_with_drag_m(cfg.v0_mps, cfg.road.mu_peak, veh.g, veh.C_v, veh.M_v)
     return run.stopped, metrics.max_lock_s(c), metrics.stop_ratio(c, limit)
 
 
