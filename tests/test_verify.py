@@ -144,26 +144,28 @@ def _holds(surface: str, name: str) -> None:
 @pytest.mark.parametrize("surface,name", [
     ("snow", "mass -20 %"),
     ("ice", "mass +30 %"),
+    ("dry", "lag 20 ms + dead 5 ms"),
     ("wet", "noise 0.5 rad/s"),
     ("snow", "48-tooth wheel"),
-    ("snow", "ECU period 10 ms"),
 ])  # fmt: skip
 def test_envelope_worst_corners_hold(surface, name):
     """The stop completes, no lock above 15 km/h beyond 0.1 s, within 10 % of the limit."""
     _holds(surface, name)
 
 
-# Measured not to hold yet (README, "Robustness envelope"): strict, so a change that makes
-# one hold, or breaks another, shows here.
-FAILING = {("dry", "lag 20 ms + dead 5 ms"), ("wet", "lag 20 ms + dead 5 ms"), ("snow", "lag 20 ms + dead 5 ms"),
-           ("ice", "lag 20 ms + dead 5 ms"), ("wet", "48-tooth wheel")}  # fmt: skip
+def _failing(surface: str, name: str) -> bool:
+    """Measured not to hold yet (README, "Robustness envelope"): the paper's curve at the
+    envelope's ends of lambda_p, and dry asphalt's curve after a jump to 0.2, whose peak
+    slips the table of the slip target does not give at their peak adhesion."""
+    return surface.startswith("paper") or (surface, name) == ("dry", "jump to 0.2 at 1 s")
 
 
 def _grid() -> list:
     from tools.verify.envelope import CORNERS, SURFACES
 
+    # Strict: a change that makes a failing cell hold, or breaks another, shows here.
     return [pytest.param(s, n, marks=pytest.mark.xfail(strict=True, reason="measured outside the envelope"))
-            if (s, n) in FAILING else (s, n) for n in CORNERS for s in SURFACES]  # fmt: skip
+            if _failing(s, n) else (s, n) for n in CORNERS for s in SURFACES]  # fmt: skip
 
 
 @pytest.mark.slow
