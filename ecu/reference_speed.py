@@ -11,11 +11,14 @@ which happens at zero slip on every road, and the wheel spins up to the vehicle'
 and stays there (its plateau). A production ABS builds its reference speed the same way,
 from the wheel speed in the pressure-release phases of its cycle (Kiencke and Nielsen,
 "Automotive Control Systems", 2005, section 7.3; Bosch Automotive Handbook, "Antilock
-braking system"). This module adds three things around the sliding observer:
+braking system"). This module adds, around the sliding observer:
 
 * **anchor**: when, in a release, the filtered wheel speed reaches a plateau (it rose by
-  less than ``rise_tol`` over ``flat_s``), x1_hat is set to the mean measured wheel speed
-  over that plateau (the mean, not the maximum, so that sensor noise does not bias it);
+  less than ``rise_tol`` for at least ``flat_s`` and four times the time a spin-up at the
+  road's rate b2N mu_p takes to rise by that much), x1_hat is set to the mean measured
+  wheel speed over that plateau (the mean, not the maximum, so that sensor noise does not
+  bias it), unless the plateau lies further below x1_hat than kappa_max could have drifted
+  (a wheel still spinning up slowly);
 * **learnt deceleration scale** kappa: x1_hat's decrease per period is kappa times the
   sliding observer's; at an anchor the error found over the decrease D since the last one
   corrects kappa by error / D, weighted by D / (D + D_half), so that a wrong mass or radius
@@ -25,11 +28,11 @@ braking system"). This module adds three things around the sliding observer:
 * **road estimate held in releases**: near zero slip the force is near zero on every road,
   so the sliding observer's road peak is not corrected while the brake is off.
 
-When to release is the controller's choice (``ecu.robust_smc``: a probe when the road
-estimate falls, and before the speed estimate hands the brake back to the driver); this
-observer recognises any release by the torque alone. The sliding observer runs with
-``correct_x1 = False`` under it: its road-adaptive correction then moves only the road
-peak, and x1 comes from the scaled integration and the anchors. Pure, plain floats.
+When to release is the controller's choice (``ecu.robust_smc``'s probes); this observer
+recognises any release by the torque alone. The sliding observer runs under it with
+``correct_x1 = False`` (its road-adaptive correction moves only the road peak; x1 comes
+from the scaled integration and the anchors), without its gate and with a faster road
+random walk (``ecu.observers_config``; why: docs/MODEL.md, section 3.3). Pure, plain floats.
 """
 
 from __future__ import annotations
@@ -42,9 +45,9 @@ from .sliding_observer import SlidingObserver, SlidingObserverState
 
 
 class ReferenceSpeedState(NamedTuple):
-    """The estimate (x1, the reference speed, and x2) [rad/s] and the road peak ``mu_p`` [-],
-    mirrored from the sliding observer's state ``inner``, kappa [-], D [rad/s] the unscaled decrease of
-    x1 since the last anchor, the filtered wheel speed y_f [rad/s], and the open release:
+    """The estimate (x1, the reference speed, and x2) [rad/s] and the road peak ``mu_p``
+    [-], mirrored from the sliding observer's state ``inner``; kappa [-]; D [rad/s] the
+    unscaled decrease of x1 since the last anchor; the filtered wheel speed y_f [rad/s], and the open release:
     its length n_rel [periods], the highest y_f in it y_top [rad/s], the periods since y_f
     last rose above y_top + rise_tol n_flat, the sum of y over those periods sum_flat, and
     whether this plateau has anchored x1; u_f [N m] the torque as the brake is believed to
@@ -158,8 +161,8 @@ class ReferenceSpeed:
         if x1 < y_f:  # braking: the car is at least as fast as the wheel
             x1 = y_f
         inner = inner._replace(x1=x1)
-        new = ReferenceSpeedState(x1, inner.x2, inner.mu_p, inner, kappa, D, y_f, n_rel, y_top, n_flat, sum_flat, anchored,
-                                 u_f)  # fmt: skip
+        new = ReferenceSpeedState(x1, inner.x2, inner.mu_p, inner, kappa, D, y_f, n_rel, y_top, n_flat, sum_flat,
+                                  anchored, u_f)  # fmt: skip
         return new, Estimate(x1, inner.x2)
 
     def predict(self, state: ReferenceSpeedState, u: float) -> ReferenceSpeedState:
@@ -169,8 +172,8 @@ class ReferenceSpeed:
         inner = self.inner.predict(state.inner, u_f)
         dx1 = inner.x1 - state.inner.x1
         inner = inner._replace(x1=state.inner.x1 + state.kappa * dx1)
-        return state._replace(x1=inner.x1, x2=inner.x2, mu_p=inner.mu_p, inner=inner, D=state.D - dx1, n_rel=0, n_flat=0,
-                              sum_flat=0.0, anchored=False, u_f=u_f)  # fmt: skip
+        return state._replace(x1=inner.x1, x2=inner.x2, mu_p=inner.mu_p, inner=inner, D=state.D - dx1, n_rel=0,
+                              n_flat=0, sum_flat=0.0, anchored=False, u_f=u_f)  # fmt: skip
 
 
 def plateau_periods(n_floor: int, tol: float, spin_per_period: float, factor: float) -> int:

@@ -26,14 +26,23 @@ variable s = lambda - lambda_d (16) and changes four things:
   unknown lag and 5 ms of dead time do not make it oscillate.
 * **an integral of s** (PI-like sliding surface, critically damped: ki = q^2 / 4), frozen
   while the request saturates further, which absorbs a wrong mass, inertia or radius.
-* **probes** (with the anchored reference speed, ``ecu.reference_speed``; ``probe``): the
-  brake is released until the wheel speed levels off, so that the observer re-anchors
-  x1 on the free-rolling wheel, when the road estimate falls by ``probe_drop`` below the
-  best seen since the slip settled (with the slip estimate held, a falling force means the
-  true slip left the peak: the speed estimate drifted, or the road changed), and once
-  before the speed estimate falls below ``confirm_speed_radps`` (where the ECU would hand
-  the brake to the driver and a wrong estimate would lock the wheel of a car still
-  rolling). A release is bounded by ``max_release_s``: the brake is never left off.
+
+With the anchored reference speed (``ecu.reference_speed``; ``probe``, docs/MODEL.md
+section 2.9) it also makes the releases that reference needs, and keeps a wrong estimate
+from leaving the brake off:
+
+* **probes**: the request goes to 0 until the wheel speed levels off, so that the
+  observer re-anchors x1 on the free-rolling wheel, when the road estimate falls by
+  ``probe_drop`` below the best seen since the slip settled (with the slip estimate held,
+  a falling force means the true slip left the peak: the speed estimate drifted, or the
+  road changed), when the torque floor has held the request up for ``floor_probe_s``,
+  and once before the speed estimate falls below ``confirm_speed_radps`` on a low road
+  (where the ECU would hand the brake to the driver and a wrong estimate would lock the
+  wheel of a car still rolling). A release lasts at most ``max_release_s``.
+* **a torque floor** outside releases, below what ice takes: the brake is never off for
+  long while the car rolls.
+* **a reaching boost** from short of the target at the rate the believed delay allows,
+  and the road estimate through a ``road_tau_s`` filter.
 """
 
 from __future__ import annotations
@@ -69,26 +78,25 @@ class RobustSmcParams:
     the brake's lag and dead time) and unknown_delay_s the margin for the one it does not
     know; q_max_T bounds q T, qL_max bounds q times the loop delay; ki_over_q2 the integral
     gain ki = ki_over_q2 q^2; min_target the least |lambda_d| taken from the road estimate.
-    Probes (module doc): probe on/off; probe_drop (relative) and probe_drop_abs (absolute)
-    the fall of the road estimate that starts one [-]; confirm_speed_radps the speed estimate below which one confirms it [rad/s];
-    settle_s how long after a probe (or the start) before the road estimate counts as the
-    reference [s] (the filtered estimate has converged from the model's 0.7 by then); tau_f_s, flat_s, rise_tol_radps,
-    rise_tol_rel the plateau test on the wheel speed, as ``ecu.reference_speed``'s (flat_s
-    longer than the observer's, so the observer has its plateau when the brake comes
-    back); min_release_s, max_release_s the bounds of a release [s]. floor_mu: with
-    probes, outside a release the request never falls below the torque that holds this
-    adhesion on the nominal wheel, b2N floor_mu / b3 (0.03: 60 % of ice's peak, so a wheel
-    on ice still spins up under it): an estimate gone wrong cannot leave the brake off
-    while the car rolls. mu_tau_s: the filter of the road estimate for the fall test [s]
-    (sensor noise makes the estimate itself jitter); probe_gap_s: the least time between
-    two probes on a fall [s]; floor_probe_s: a request held up by the floor this long also
-    starts a probe [s] (the law asks for less brake than any road takes, for so long that
-    the slip estimate, not the wheel, must be wrong; the road estimate cannot show it when
-    it sits at its lower bound, as on ice), unless the slip is coming back meanwhile (a
-    wheel recovering from a deep slip); road_tau_s: with probes, the road estimate reaches
-    the target and the equivalent control through this filter [s] (a brake slower than
-    believed makes an application look like a force jump for a few periods, and the
-    estimate spikes to its bound; the spike would ask for the brake's full torque)."""
+    With the anchored reference speed (``probe``; module doc, docs/MODEL.md section 2.9):
+    probe_drop, probe_drop_abs: the fall of the road estimate (relative, and absolute for
+    its noise: the wheel's acceleration noise over b2N, a large part of ice's 0.05) that
+    starts a probe; mu_tau_s: the filter of the road estimate for that test [s];
+    settle_s: how long after a probe (or the start) before the road estimate counts as
+    the reference [s] (it has converged from the model's 0.7 by then); probe_gap_s: the
+    least time between two probes on a fall [s]; confirm_speed_radps, confirm_below_mu:
+    below this speed estimate [rad/s], on a road estimate below this, one probe confirms
+    the speed; floor_mu: outside a release the request never falls below b2N floor_mu /
+    b3, the torque that holds this adhesion on the nominal wheel (0.03: 60 % of ice's
+    peak, so a wheel on ice still spins up under it); floor_probe_s: a request held up by
+    the floor this long, while the slip does not come back, also starts a probe [s];
+    tau_f_s, flat_s, rise_tol_radps, rise_tol_rel: the plateau test on the wheel speed, as
+    ``ecu.reference_speed``'s (flat_s and the factor 6 longer than the observer's, so the
+    observer has anchored when the brake comes back); min_release_s, max_release_s: the
+    bounds of a release [s]; reach_boost: reach the target from short of it at the rate
+    the believed delay allows; road_tau_s: the road estimate reaches the target and the
+    equivalent control through this filter [s] (a brake slower than believed makes an
+    application look like a force jump for a few periods)."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -131,7 +139,8 @@ class RobustSmcState:
     road estimate the target and the equivalent control use, filtered over road_tau_s
     (0: none yet)."""
 
-    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor", "s_floor", "mu_c")
+    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor",
+                 "s_floor", "mu_c")  # fmt: skip
 
     z: float
     n_rel: int
@@ -264,7 +273,8 @@ class RobustSmc:
             # The fall: probe_drop of the reference, plus an absolute floor, probe_drop_abs,
             # for the estimate's noise (the wheel's acceleration noise over b2N), which
             # on ice is a large fraction of the road's 0.05.
-            drop = st.mu_ref > 0.0 and st.mu_f < (1.0 - r.probe_drop) * st.mu_ref - r.probe_drop_abs and st.n_ok >= self._n_gap
+            fallen = st.mu_f < (1.0 - r.probe_drop) * st.mu_ref - r.probe_drop_abs
+            drop = st.mu_ref > 0.0 and fallen and st.n_ok >= self._n_gap
             # Only on a low road: on a high one a speed estimate drifted low deepens the slip
             # past the peak, where the force falls and the fall test sees it; ice's and
             # snow's curves are flat there.
