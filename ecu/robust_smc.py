@@ -127,6 +127,20 @@ class RobustSmcParams:
     reach_boost: bool = True
     confirm_below_mu: float = 0.4
     road_tau_s: float = 0.02
+    search: bool = True
+    search_start_s: float = 0.25
+    search_step_s: float = 0.1
+    search_delta: float = 0.02
+    search_first: float = 0.01
+    search_thr_rel: float = 1.0
+    search_df_abs: float = 0.004
+    search_max: float = 0.35
+    search_min: float = 0.08
+    search_min_speed_radps: float = 15.0
+    search_tau_s: float = 0.02
+    search_osc: float = 0.03
+    search_gain: float = 0.006
+    search_delta_max: float = 0.05
 
 
 class RobustSmcState:
@@ -140,7 +154,7 @@ class RobustSmcState:
     (0: none yet)."""
 
     __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor",
-                 "s_floor", "mu_c")  # fmt: skip
+                 "s_floor", "mu_c", "lam_s", "n_s", "f_a", "l_a", "d_s", "a_s", "x1_m", "l_sum")  # fmt: skip
 
     z: float
     n_rel: int
@@ -154,10 +168,20 @@ class RobustSmcState:
     n_floor: int
     s_floor: float
     mu_c: float
+    lam_s: float
+    n_s: int
+    f_a: float
+    l_a: float
+    d_s: float
+    a_s: float
+    x1_m: float
+    l_sum: float
 
     def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
                  x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0,
-                 n_floor: int = 0, s_floor: float = 0.0, mu_c: float = 0.0) -> None:  # fmt: skip
+                 n_floor: int = 0, s_floor: float = 0.0, mu_c: float = 0.0, lam_s: float = 0.0, n_s: int = 0,
+                 f_a: float = 0.0, l_a: float = 0.0, d_s: float = 0.0, a_s: float = 0.0, x1_m: float = 0.0,
+                 l_sum: float = 0.0) -> None:  # fmt: skip
         self.z = z
         self.n_rel = n_rel
         self.n_ok = n_ok
@@ -170,6 +194,21 @@ class RobustSmcState:
         self.n_floor = n_floor
         self.s_floor = s_floor
         self.mu_c = mu_c
+        self.lam_s = lam_s
+        self.n_s = n_s
+        self.f_a = f_a
+        self.l_a = l_a
+        self.d_s = d_s
+        self.a_s = a_s
+        self.x1_m = x1_m
+        self.l_sum = l_sum
+
+    def searched(self, lam_s: float, n_s: int, f_a: float, l_a: float, d_s: float, a_s: float, x1_m: float,
+                 l_sum: float) -> RobustSmcState:  # fmt: skip
+        """This state with the peak search's fields replaced."""
+        return RobustSmcState(self.z, self.n_rel, self.n_ok, self.mu_ref, self.x2_f, self.x2_top, self.n_flat,
+                              self.confirmed, self.mu_f, self.n_floor, self.s_floor, self.mu_c, lam_s, n_s, f_a,
+                              l_a, d_s, a_s, x1_m, l_sum)  # fmt: skip
 
 
 class RobustSmc:
@@ -202,6 +241,9 @@ class RobustSmc:
         self._c = T / (T + r.mu_tau_s)
         self._n_floor = max(1, int(round(r.floor_probe_s / T)))
         self._e = T / (T + r.road_tau_s)
+        self._g = T / (T + r.search_tau_s)
+        self._n_sstart = max(1, int(round(r.search_start_s / T)))
+        self._n_sstep = max(1, int(round(r.search_step_s / T)))
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -230,6 +272,11 @@ class RobustSmc:
             mu_c = mu_road if mu_c == 0.0 else mu_c + self._e * (mu_road - mu_c)
             mu_road = mu_c
         lam_d = self.target(lambda_d, mu_road)
+        lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum = st.lam_s, st.n_s, st.f_a, st.l_a, st.d_s, st.a_s, st.x1_m, st.l_sum
+        if r.probe and r.search and r.road_target and mu_road == mu_road:
+            lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum = self._search(st, x1, lam, lam_d)  # fmt: skip
+            if lam_s > 0.0:
+                lam_d = -lam_s
         s = lam - lam_d
         scale = mu_road / m.mu_p if mu_road == mu_road else 1.0
         mu_now = -m.mu(lam) * scale  # adhesion magnitudes while braking
@@ -239,6 +286,7 @@ class RobustSmc:
         if r.probe:
             probe = self._probe(st, x1, x2, s, mu_road)
             if probe is not None:
+                probe = probe.searched(lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0)
                 return probe, ControllerOutput(0.0, s, lam, self.q, False, False, lam_d)
         sw = s / r.phi if -r.phi < s < r.phi else (1.0 if s > 0.0 else -1.0)
         gain = x1c / m.b3
@@ -262,8 +310,66 @@ class RobustSmc:
             mu_f = mu_road if st.n_ok < self._n_settle else mu_f + self._c * (mu_road - mu_f)
         if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_f > mu_ref:
             mu_ref = mu_f
-        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor, s_floor, mu_c)
+        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor, s_floor, mu_c,
+                             lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum)  # fmt: skip
         return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
+
+    def _search(self, st: RobustSmcState, x1: float, lam: float,
+                lam_d: float) -> tuple[float, int, float, float, float, float, float, float]:  # fmt: skip
+        """The peak search's fields this period: (lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum)."""
+        r, m = self.r, self.model
+        lam_s, n_s, f_a, l_a, d_s = st.lam_s, st.n_s, st.f_a, st.l_a, st.d_s
+        if st.n_ok < self._n_sstart or x1 < r.search_min_speed_radps:
+            return lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0
+        if n_s == 0:
+            # (Re)start from the table's target (or the last search's): the first step measures
+            # the adhesion there (f_a = 0: none yet), then one step of search_first up.
+            base = lam_s if lam_s > 0.0 else -lam_d
+            return self._clamp_s(base), 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        cur = -lam_d if lam_s <= 0.0 else lam_s
+        e = -lam - cur
+        a_s = st.a_s + (e if e > 0.0 else -e)
+        n_s += 1
+        x1_m, l_sum = st.x1_m, st.l_sum
+        half = self._n_sstep // 2
+        if n_s == self._n_sstep - half:
+            x1_m, l_sum = x1, 0.0
+        elif n_s > self._n_sstep - half:
+            l_sum -= lam
+        if n_s < self._n_sstep:
+            return lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum
+        # The adhesion over the step's second half from the vehicle's deceleration: the matched
+        # injection makes x1_hat integrate the true deceleration (the road curve's shape does
+        # not enter it, while mu_road carries the nominal curve's until it has converged).
+        dt = half * self.p.period_s
+        f = ((x1_m - x1) / dt - m.a1 * x1 * x1) / m.b1N
+        lm = l_sum / half
+        move = 0.0
+        if a_s > r.search_osc * n_s:
+            # The slip cannot be held: past the peak the wheel's own dynamics are unstable.
+            move = -r.search_delta
+        elif f_a <= 0.0:
+            move = r.search_first
+        else:
+            dl = lm - l_a
+            df = f - f_a
+            adl = dl if dl > 0.0 else -dl
+            tol = r.search_thr_rel * f * adl
+            tol = tol if tol > r.search_df_abs else r.search_df_abs
+            if adl >= 0.25 * (d_s if d_s > 0.0 else -d_s) and adl > 0.003:
+                # Towards the rising force, by search_delta or more on a steep slope (the
+                # relative slope times search_gain, at most search_delta_max).
+                up = 1.0 if dl * df > 0.0 else -1.0
+                size = r.search_gain * (df if df > 0.0 else -df) / (f * adl)
+                size = r.search_delta if size < r.search_delta else size
+                size = r.search_delta_max if size > r.search_delta_max else size
+                if df > tol or df < -tol:
+                    move = size * up
+        return self._clamp_s(lam_s + move), 1, f, lm, move, 0.0, 0.0, 0.0
+
+    def _clamp_s(self, lam_s: float) -> float:
+        lo, hi = self.r.search_min, self.r.search_max
+        return lo if lam_s < lo else (hi if lam_s > hi else lam_s)
 
     def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float) -> RobustSmcState | None:
         """The release's state while the brake is to be off this period, else None."""
