@@ -128,8 +128,8 @@ class RobustSmcParams:
     confirm_below_mu: float = 0.4
     road_tau_s: float = 0.02
     search: bool = True
-    search_start_s: float = 0.25
-    search_step_s: float = 0.1
+    search_start_s: float = 0.1
+    search_step_s: float = 0.08
     search_delta: float = 0.02
     search_first: float = 0.01
     search_thr_rel: float = 1.0
@@ -137,10 +137,11 @@ class RobustSmcParams:
     search_max: float = 0.35
     search_min: float = 0.08
     search_min_speed_radps: float = 15.0
-    search_tau_s: float = 0.02
+    search_osc_tau_s: float = 0.2
+    search_osc_floor: float = 0.7
     search_osc: float = 0.03
-    search_gain: float = 0.006
-    search_delta_max: float = 0.05
+    search_gain: float = 0.015
+    search_delta_max: float = 0.08
 
 
 class RobustSmcState:
@@ -241,7 +242,7 @@ class RobustSmc:
         self._c = T / (T + r.mu_tau_s)
         self._n_floor = max(1, int(round(r.floor_probe_s / T)))
         self._e = T / (T + r.road_tau_s)
-        self._g = T / (T + r.search_tau_s)
+        self._h = T / (T + r.search_osc_tau_s)
         self._n_sstart = max(1, int(round(r.search_start_s / T)))
         self._n_sstep = max(1, int(round(r.search_step_s / T)))
 
@@ -320,15 +321,15 @@ class RobustSmc:
         r, m = self.r, self.model
         lam_s, n_s, f_a, l_a, d_s = st.lam_s, st.n_s, st.f_a, st.l_a, st.d_s
         if st.n_ok < self._n_sstart or x1 < r.search_min_speed_radps:
-            return lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0
+            return lam_s, 0, f_a, l_a, 0.0, st.a_s, 0.0, 0.0
         if n_s == 0:
             # (Re)start from the table's target (or the last search's): the first step measures
             # the adhesion there (f_a = 0: none yet), then one step of search_first up.
             base = lam_s if lam_s > 0.0 else -lam_d
-            return self._clamp_s(base), 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            return self._clamp_s(base), 1, 0.0, 0.0, 0.0, st.a_s, 0.0, 0.0
         cur = -lam_d if lam_s <= 0.0 else lam_s
         e = -lam - cur
-        a_s = st.a_s + (e if e > 0.0 else -e)
+        a_s = st.a_s + self._h * ((e if e > 0.0 else -e) - st.a_s)
         n_s += 1
         x1_m, l_sum = st.x1_m, st.l_sum
         half = self._n_sstep // 2
@@ -345,9 +346,11 @@ class RobustSmc:
         f = ((x1_m - x1) / dt - m.a1 * x1 * x1) / m.b1N
         lm = l_sum / half
         move = 0.0
-        if a_s > r.search_osc * n_s:
-            # The slip cannot be held: past the peak the wheel's own dynamics are unstable.
-            move = -r.search_delta
+        if a_s > r.search_osc:
+            # The slip cannot be held: past the peak the wheel's own dynamics are unstable
+            # (or the brake is slower than believed: not below osc_floor of the table's target).
+            if lam_s - r.search_delta >= -r.search_osc_floor * lam_d:
+                move = -r.search_delta
         elif f_a <= 0.0:
             move = r.search_first
         else:
@@ -365,7 +368,7 @@ class RobustSmc:
                 size = r.search_delta_max if size > r.search_delta_max else size
                 if df > tol or df < -tol:
                     move = size * up
-        return self._clamp_s(lam_s + move), 1, f, lm, move, 0.0, 0.0, 0.0
+        return self._clamp_s(lam_s + move), 1, f, lm, move, a_s, 0.0, 0.0
 
     def _clamp_s(self, lam_s: float) -> float:
         lo, hi = self.r.search_min, self.r.search_max
