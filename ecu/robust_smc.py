@@ -132,7 +132,7 @@ class RobustSmcParams:
     search_step_s: float = 0.08
     search_delta: float = 0.02
     search_first: float = 0.01
-    search_thr_rel: float = 1.0
+    search_thr_rel: float = 0.5
     search_df_abs: float = 0.004
     search_max: float = 0.35
     search_min: float = 0.08
@@ -140,8 +140,8 @@ class RobustSmcParams:
     search_osc_tau_s: float = 0.2
     search_osc_floor: float = 0.7
     search_osc: float = 0.03
-    search_gain: float = 0.015
-    search_delta_max: float = 0.08
+    search_gain: float = 0.025
+    search_delta_max: float = 0.1
 
 
 class RobustSmcState:
