@@ -10,7 +10,8 @@ variable s = lambda - lambda_d (16) and changes four things:
 * **slip target from the road estimate**: lambda_d = -margin lambda*(mu_road), the peak
   slip of Burckhardt's surfaces (Kiencke and Nielsen 2005, Table 7.1) interpolated at the
   observer's road-peak estimate (the best slip differs by surface: 0.03 on ice, 0.17 dry);
-  the scenario's schedule is used when ``slip_target = "schedule"``.
+  the scenario's schedule is used when ``slip_target = "schedule"``. With the anchored
+  reference speed a peak search moves it from there (below).
 * **equivalent control at the target**: the torque that holds lambda_d at equilibrium,
   T_ff = (b2N mu_hat(lambda_d) + (1 + lambda_d) dx1)/b3 (eq. 14 with d lambda/dt = 0 and
   dx1 the vehicle's deceleration in rad/s^2), with mu_hat the nominal curve scaled to the
@@ -43,6 +44,27 @@ from leaving the brake off:
   long while the car rolls.
 * **a reaching boost** from short of the target at the rate the believed delay allows,
   and the road estimate through a ``road_tau_s`` filter.
+* **a peak search of the slip target** (``search``): the table's target is right on
+  Burckhardt's surfaces only, since a road's peak slip does not follow from its peak
+  adhesion (the paper's curve on a 0.8 road peaks anywhere from 0.06 to 0.30 in the
+  envelope). A perturb-and-observe search (hill climbing on the measured adhesion against
+  slip; the local slope dmu/dlambda from two operating points, as in slip-slope friction
+  estimation, F. Gustafsson, "Slip-based tire-road friction estimation", Automatica 33(6),
+  1997) starts from the table's target ``search_start_s`` after the start or a probe. Each
+  step of ``search_step_s`` measures the adhesion over its second half from the vehicle's
+  deceleration, (x1 drop / dt - a1 x1^2) / b1N: the matched injection makes x1_hat
+  integrate the true deceleration, which does not carry the nominal curve's shape (the road
+  estimate does until it has converged, and read as a slope it climbs any curve). Against
+  the step before, the target moves towards the rising force when the force changed by
+  more than ``search_thr_rel`` times the force times the slip's change (and
+  ``search_df_abs``), by ``search_delta`` or the relative slope times ``search_gain``
+  (at most ``search_delta_max``); otherwise it holds. The first step measures, the second
+  goes ``search_first`` up. When the slip error's mean over ``search_osc_tau_s`` exceeds
+  ``search_osc`` the slip cannot be held (past the peak the wheel's own dynamics are
+  unstable) and the target steps ``search_delta`` down, not below ``search_osc_floor`` of
+  the table's target (a brake slower than believed also makes the slip swing). The target
+  stays within [``search_min``, ``search_max``], is kept across probes, and the search
+  pauses below ``search_min_speed_radps`` (docs/MODEL.md, section 2.9).
 """
 
 from __future__ import annotations
@@ -96,7 +118,14 @@ class RobustSmcParams:
     bounds of a release [s]; reach_boost: reach the target from short of it at the rate
     the believed delay allows; road_tau_s: the road estimate reaches the target and the
     equivalent control through this filter [s] (a brake slower than believed makes an
-    application look like a force jump for a few periods)."""
+    application look like a force jump for a few periods). The peak search (``search``,
+    with ``probe`` only; module doc): search_start_s after the start or a probe [s];
+    search_step_s one step [s]; search_delta, search_first, search_gain,
+    search_delta_max the step sizes in slip [-]; search_thr_rel the least relative slope
+    [-] and search_df_abs the least change of adhesion [-] that move the target;
+    search_min, search_max its bounds [-]; search_min_speed_radps the search pauses below
+    [rad/s]; search_osc_tau_s, search_osc the slip error's mean [s], [-] beyond which it
+    steps down, not below search_osc_floor of the table's target [-]."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -152,7 +181,11 @@ class RobustSmcState:
     mu_tau_s, which the fall is judged on (0: none yet); n_floor the periods the request
     has been held up by the floor, s_floor the sliding variable when that began; mu_c the
     road estimate the target and the equivalent control use, filtered over road_tau_s
-    (0: none yet)."""
+    (0: none yet). The peak search: lam_s its target (0: not started), n_s the periods into
+    its step (0: (re)start), f_a and l_a the adhesion and |slip| measured over the last
+    step's second half (f_a 0: none yet), d_s the last move, a_s the slip error's running
+    mean, x1_m the speed estimate at the step's middle [rad/s], l_sum the sum of |slip|
+    since then."""
 
     __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor",
                  "s_floor", "mu_c", "lam_s", "n_s", "f_a", "l_a", "d_s", "a_s", "x1_m", "l_sum")  # fmt: skip
@@ -273,7 +306,8 @@ class RobustSmc:
             mu_c = mu_road if mu_c == 0.0 else mu_c + self._e * (mu_road - mu_c)
             mu_road = mu_c
         lam_d = self.target(lambda_d, mu_road)
-        lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum = st.lam_s, st.n_s, st.f_a, st.l_a, st.d_s, st.a_s, st.x1_m, st.l_sum
+        lam_s, n_s, f_a, l_a = st.lam_s, st.n_s, st.f_a, st.l_a
+        d_s, a_s, x1_m, l_sum = st.d_s, st.a_s, st.x1_m, st.l_sum
         if r.probe and r.search and r.road_target and mu_road == mu_road:
             lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum = self._search(st, x1, lam, lam_d)  # fmt: skip
             if lam_s > 0.0:
@@ -351,8 +385,8 @@ class RobustSmc:
             # (or the brake is slower than believed: not below osc_floor of the table's target).
             if lam_s - r.search_delta >= -r.search_osc_floor * lam_d:
                 move = -r.search_delta
-        elif f_a <= 0.0:
-            move = r.search_first
+        elif f_a <= 0.0 or f <= 0.0:
+            move = r.search_first if f > 0.0 else 0.0
         else:
             dl = lm - l_a
             df = f - f_a
@@ -371,6 +405,7 @@ class RobustSmc:
         return self._clamp_s(lam_s + move), 1, f, lm, move, a_s, 0.0, 0.0
 
     def _clamp_s(self, lam_s: float) -> float:
+        """The search's target within its bounds."""
         lo, hi = self.r.search_min, self.r.search_max
         return lo if lam_s < lo else (hi if lam_s > hi else lam_s)
 

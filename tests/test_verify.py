@@ -153,11 +153,38 @@ def test_envelope_worst_corners_hold(surface, name):
     _holds(surface, name)
 
 
+# The paper's curve at the envelope's upper end of lambda_p, on a 0.8 road: the table of
+# Burckhardt's surfaces targets 0.10 there (58 % of the peak, 1.70 x limit before the peak
+# search); the search climbs to about 0.25. And dry asphalt's curve after a jump to 0.2,
+# whose peak stays at 0.17 while the table targets snow's 0.06 (1.110 before).
+@pytest.mark.parametrize("surface,name", [
+    ("paper 0.30", "nominal"),
+    ("paper 0.30", "ECU period 10 ms"),
+    ("dry", "jump to 0.2 at 1 s"),
+])  # fmt: skip
+def test_envelope_peak_search_corners_hold(surface, name):
+    _holds(surface, name)
+
+
+def test_paper_curve_at_lambda_p_0_06_completes_every_stop():
+    """Not within 10 % (README), but the stop completes without a lock in the corners that
+    did not stop before the peak search (the brake lag and the 48-tooth wheel)."""
+    from tools.verify.envelope import CORNERS, corner
+
+    for name in ("lag 20 ms + dead 5 ms", "48-tooth wheel"):
+        stopped, lock, ratio = corner("paper 0.06", CORNERS[name])
+        assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio < 2.0, (name, stopped, lock, ratio)
+
+
+# Measured not to hold yet (README, "Robustness envelope"): the paper's curve at lambda_p
+# 0.06 on every corner (its peak lies below the least target, 0.08, and past it the wheel is
+# unstable faster than the loop's delay allows the law to correct), and at lambda_p 0.30
+# the corners whose stops the peak search cannot make short enough.
+FAILING_PAPER_030 = ("mass -20 %", "lag 20 ms + dead 5 ms", "jump to 0.2 at 1 s")
+
+
 def _failing(surface: str, name: str) -> bool:
-    """Measured not to hold yet (README, "Robustness envelope"): the paper's curve at the
-    envelope's ends of lambda_p, and dry asphalt's curve after a jump to 0.2, whose peak
-    slips the table of the slip target does not give at their peak adhesion."""
-    return surface.startswith("paper") or (surface, name) == ("dry", "jump to 0.2 at 1 s")
+    return surface == "paper 0.06" or (surface == "paper 0.30" and name in FAILING_PAPER_030)
 
 
 def _grid() -> list:
