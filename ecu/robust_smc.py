@@ -161,6 +161,7 @@ class RobustSmcParams:
     search_step_s: float = 0.08
     search_delta: float = 0.02
     search_first: float = 0.01
+    search_first_again: float = 0.01
     search_thr_rel: float = 0.5
     search_df_abs: float = 0.004
     search_max: float = 0.35
@@ -169,6 +170,7 @@ class RobustSmcParams:
     search_osc_tau_s: float = 0.2
     search_osc_floor: float = 0.7
     search_osc: float = 0.03
+    search_steady: float = 0.01
     search_gain: float = 0.025
     search_delta_max: float = 0.1
 
@@ -358,9 +360,12 @@ class RobustSmc:
             return lam_s, 0, f_a, l_a, 0.0, st.a_s, 0.0, 0.0
         if n_s == 0:
             # (Re)start from the table's target (or the last search's): the first step measures
-            # the adhesion there (f_a = 0: none yet), then one step of search_first up.
-            base = lam_s if lam_s > 0.0 else -lam_d
-            return self._clamp_s(base), 1, 0.0, 0.0, 0.0, st.a_s, 0.0, 0.0
+            # the adhesion there (f_a = 0: none yet), then one step of search_first, up from
+            # the table's target, down from the last search's (after a probe the slip is
+            # re-taken at speeds where past the peak the wheel runs away faster).
+            if lam_s > 0.0:
+                return self._clamp_s(lam_s), 1, 0.0, 0.0, -r.search_first_again, st.a_s, 0.0, 0.0
+            return self._clamp_s(-lam_d), 1, 0.0, 0.0, r.search_first, st.a_s, 0.0, 0.0
         cur = -lam_d if lam_s <= 0.0 else lam_s
         e = -lam - cur
         a_s = st.a_s + self._h * ((e if e > 0.0 else -e) - st.a_s)
@@ -386,7 +391,7 @@ class RobustSmc:
             if lam_s - r.search_delta >= -r.search_osc_floor * lam_d:
                 move = -r.search_delta
         elif f_a <= 0.0 or f <= 0.0:
-            move = r.search_first if f > 0.0 else 0.0
+            move = d_s if f > 0.0 else 0.0  # the exploration planned at the (re)start
         else:
             dl = lm - l_a
             df = f - f_a
@@ -398,7 +403,7 @@ class RobustSmc:
                 # relative slope times search_gain, at most search_delta_max).
                 up = 1.0 if dl * df > 0.0 else -1.0
                 size = r.search_gain * (df if df > 0.0 else -df) / (f * adl)
-                size = r.search_delta if size < r.search_delta else size
+                size = r.search_delta if size < r.search_delta or a_s > r.search_steady else size
                 size = r.search_delta_max if size > r.search_delta_max else size
                 if df > tol or df < -tol:
                     move = size * up
