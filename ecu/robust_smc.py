@@ -57,9 +57,11 @@ from leaving the brake off:
   estimate does until it has converged, and read as a slope it climbs any curve). Against
   the step before, the target moves towards the rising force when the force changed by
   more than ``search_thr_rel`` times the force times the slip's change (and
-  ``search_df_abs``), by ``search_delta`` or the relative slope times ``search_gain``
-  (at most ``search_delta_max``); otherwise it holds. The first step measures, the second
-  goes ``search_first`` up. When the slip error's mean over ``search_osc_tau_s`` exceeds
+  ``search_df_abs``), by ``search_delta`` or, while the slip error's mean is below
+  ``search_steady``, the relative slope times ``search_gain`` (at most
+  ``search_delta_max``); otherwise it holds. The first step measures, the second explores
+  ``search_first`` up from the table's target, or ``search_first_again`` down from the
+  last search's after a probe. When the slip error's mean over ``search_osc_tau_s`` exceeds
   ``search_osc`` the slip cannot be held (past the peak the wheel's own dynamics are
   unstable) and the target steps ``search_delta`` down, not below ``search_osc_floor`` of
   the table's target (a brake slower than believed also makes the slip swing). The target
@@ -120,8 +122,9 @@ class RobustSmcParams:
     equivalent control through this filter [s] (a brake slower than believed makes an
     application look like a force jump for a few periods). The peak search (``search``,
     with ``probe`` only; module doc): search_start_s after the start or a probe [s];
-    search_step_s one step [s]; search_delta, search_first, search_gain,
-    search_delta_max the step sizes in slip [-]; search_thr_rel the least relative slope
+    search_step_s one step [s]; search_delta, search_first, search_first_again,
+    search_gain, search_delta_max the step sizes in slip [-], search_steady the slip
+    error's mean below which the steps may exceed search_delta [-]; search_thr_rel the least relative slope
     [-] and search_df_abs the least change of adhesion [-] that move the target;
     search_min, search_max its bounds [-]; search_min_speed_radps the search pauses below
     [rad/s]; search_osc_tau_s, search_osc the slip error's mean [s], [-] beyond which it
@@ -185,7 +188,8 @@ class RobustSmcState:
     road estimate the target and the equivalent control use, filtered over road_tau_s
     (0: none yet). The peak search: lam_s its target (0: not started), n_s the periods into
     its step (0: (re)start), f_a and l_a the adhesion and |slip| measured over the last
-    step's second half (f_a 0: none yet), d_s the last move, a_s the slip error's running
+    step's second half (f_a 0: none yet), d_s the last move (after a restart the
+    exploration planned), a_s the slip error's running
     mean, x1_m the speed estimate at the step's middle [rad/s], l_sum the sum of |slip|
     since then."""
 
