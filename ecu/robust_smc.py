@@ -10,7 +10,8 @@ variable s = lambda - lambda_d (16) and changes four things:
 * **slip target from the road estimate**: lambda_d = -margin lambda*(mu_road), the peak
   slip of Burckhardt's surfaces (Kiencke and Nielsen 2005, Table 7.1) interpolated at the
   observer's road-peak estimate (the best slip differs by surface: 0.03 on ice, 0.17 dry);
-  the scenario's schedule is used when ``slip_target = "schedule"``.
+  the scenario's schedule is used when ``slip_target = "schedule"``. With the anchored
+  reference speed a peak search moves it from there (below).
 * **equivalent control at the target**: the torque that holds lambda_d at equilibrium,
   T_ff = (b2N mu_hat(lambda_d) + (1 + lambda_d) dx1)/b3 (eq. 14 with d lambda/dt = 0 and
   dx1 the vehicle's deceleration in rad/s^2), with mu_hat the nominal curve scaled to the
@@ -26,6 +27,46 @@ variable s = lambda - lambda_d (16) and changes four things:
   unknown lag and 5 ms of dead time do not make it oscillate.
 * **an integral of s** (PI-like sliding surface, critically damped: ki = q^2 / 4), frozen
   while the request saturates further, which absorbs a wrong mass, inertia or radius.
+
+With the anchored reference speed (``ecu.reference_speed``; ``probe``, docs/MODEL.md
+section 2.9) it also makes the releases that reference needs, and keeps a wrong estimate
+from leaving the brake off:
+
+* **probes**: the request goes to 0 until the wheel speed levels off, so that the
+  observer re-anchors x1 on the free-rolling wheel, when the road estimate falls by
+  ``probe_drop`` below the best seen since the slip settled (with the slip estimate held,
+  a falling force means the true slip left the peak: the speed estimate drifted, or the
+  road changed), when the torque floor has held the request up for ``floor_probe_s``,
+  and once before the speed estimate falls below ``confirm_speed_radps`` on a low road
+  (where the ECU would hand the brake to the driver and a wrong estimate would lock the
+  wheel of a car still rolling). A release lasts at most ``max_release_s``.
+* **a torque floor** outside releases, below what ice takes: the brake is never off for
+  long while the car rolls.
+* **a reaching boost** from short of the target at the rate the believed delay allows,
+  and the road estimate through a ``road_tau_s`` filter.
+* **a peak search of the slip target** (``search``): the table's target is right on
+  Burckhardt's surfaces only, since a road's peak slip does not follow from its peak
+  adhesion (the paper's curve on a 0.8 road peaks anywhere from 0.06 to 0.30 in the
+  envelope). A perturb-and-observe search (hill climbing on the measured adhesion against
+  slip; the local slope dmu/dlambda from two operating points, as in slip-slope friction
+  estimation, F. Gustafsson, "Slip-based tire-road friction estimation", Automatica 33(6),
+  1997) starts from the table's target ``search_start_s`` after the start or a probe. Each
+  step of ``search_step_s`` measures the adhesion over its second half from the vehicle's
+  deceleration, (x1 drop / dt - a1 x1^2) / b1N: the matched injection makes x1_hat
+  integrate the true deceleration, which does not carry the nominal curve's shape (the road
+  estimate does until it has converged, and read as a slope it climbs any curve). Against
+  the step before, the target moves towards the rising force when the force changed by
+  more than ``search_thr_rel`` times the force times the slip's change (and
+  ``search_df_abs``), by ``search_delta`` or, while the slip error's mean is below
+  ``search_steady``, the relative slope times ``search_gain`` (at most
+  ``search_delta_max``); otherwise it holds. The first step measures, the second explores
+  ``search_first`` up from the table's target, or ``search_first_again`` down from the
+  last search's after a probe. When the slip error's mean over ``search_osc_tau_s`` exceeds
+  ``search_osc`` the slip cannot be held (past the peak the wheel's own dynamics are
+  unstable) and the target steps ``search_delta`` down, not below ``search_osc_floor`` of
+  the table's target (a brake slower than believed also makes the slip swing). The target
+  stays within [``search_min``, ``search_max``], is kept across probes, and the search
+  pauses below ``search_min_speed_radps`` (docs/MODEL.md, section 2.9).
 """
 
 from __future__ import annotations
@@ -34,6 +75,7 @@ import math
 from dataclasses import dataclass
 
 from .model import MIN_SPEED_RADPS, slip
+from .reference_speed import plateau_periods
 from .sliding_controller import ControllerOutput, SlidingControllerParams
 
 # Peak slip against peak adhesion of Burckhardt's surfaces (ice, snow, wet, dry; Kiencke
@@ -59,7 +101,34 @@ class RobustSmcParams:
     estimate (else the schedule); delay_s: the loop delay the ECU believes in (its period,
     the brake's lag and dead time) and unknown_delay_s the margin for the one it does not
     know; q_max_T bounds q T, qL_max bounds q times the loop delay; ki_over_q2 the integral
-    gain ki = ki_over_q2 q^2; min_target the least |lambda_d| taken from the road estimate."""
+    gain ki = ki_over_q2 q^2; min_target the least |lambda_d| taken from the road estimate.
+    With the anchored reference speed (``probe``; module doc, docs/MODEL.md section 2.9):
+    probe_drop, probe_drop_abs: the fall of the road estimate (relative, and absolute for
+    its noise: the wheel's acceleration noise over b2N, a large part of ice's 0.05) that
+    starts a probe; mu_tau_s: the filter of the road estimate for that test [s];
+    settle_s: how long after a probe (or the start) before the road estimate counts as
+    the reference [s] (it has converged from the model's 0.7 by then); probe_gap_s: the
+    least time between two probes on a fall [s]; confirm_speed_radps, confirm_below_mu:
+    below this speed estimate [rad/s], on a road estimate below this, one probe confirms
+    the speed; floor_mu: outside a release the request never falls below b2N floor_mu /
+    b3, the torque that holds this adhesion on the nominal wheel (0.03: 60 % of ice's
+    peak, so a wheel on ice still spins up under it); floor_probe_s: a request held up by
+    the floor this long, while the slip does not come back, also starts a probe [s];
+    tau_f_s, flat_s, rise_tol_radps, rise_tol_rel: the plateau test on the wheel speed, as
+    ``ecu.reference_speed``'s (flat_s and the factor 6 longer than the observer's, so the
+    observer has anchored when the brake comes back); min_release_s, max_release_s: the
+    bounds of a release [s]; reach_boost: reach the target from short of it at the rate
+    the believed delay allows; road_tau_s: the road estimate reaches the target and the
+    equivalent control through this filter [s] (a brake slower than believed makes an
+    application look like a force jump for a few periods). The peak search (``search``,
+    with ``probe`` only; module doc): search_start_s after the start or a probe [s];
+    search_step_s one step [s]; search_delta, search_first, search_first_again,
+    search_gain, search_delta_max the step sizes in slip [-], search_steady the slip
+    error's mean below which the steps may exceed search_delta [-]; search_thr_rel the least relative slope
+    [-] and search_df_abs the least change of adhesion [-] that move the target;
+    search_min, search_max its bounds [-]; search_min_speed_radps the search pauses below
+    [rad/s]; search_osc_tau_s, search_osc the slip error's mean [s], [-] beyond which it
+    steps down, not below search_osc_floor of the table's target [-]."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -72,15 +141,114 @@ class RobustSmcParams:
     min_target: float = 0.08
     qL_max: float = 1.0
     ki_over_q2: float = 0.5
+    probe: bool = False
+    probe_drop: float = 0.05
+    probe_drop_abs: float = 0.0025
+    confirm_speed_radps: float = 0.0
+    settle_s: float = 0.5
+    tau_f_s: float = 0.004
+    flat_s: float = 0.010
+    rise_tol_radps: float = 0.3
+    rise_tol_rel: float = 0.003
+    min_release_s: float = 0.004
+    max_release_s: float = 0.4
+    floor_mu: float = 0.03
+    mu_tau_s: float = 0.2
+    probe_gap_s: float = 0.5
+    floor_probe_s: float = 0.3
+    reach_boost: bool = True
+    confirm_below_mu: float = 0.4
+    road_tau_s: float = 0.02
+    search: bool = True
+    search_start_s: float = 0.1
+    search_step_s: float = 0.08
+    search_delta: float = 0.02
+    search_first: float = 0.01
+    search_first_again: float = 0.01
+    search_thr_rel: float = 0.5
+    search_df_abs: float = 0.004
+    search_max: float = 0.35
+    search_min: float = 0.08
+    search_min_speed_radps: float = 15.0
+    search_osc_tau_s: float = 0.2
+    search_osc_floor: float = 0.7
+    search_osc: float = 0.03
+    search_steady: float = 0.01
+    search_gain: float = 0.025
+    search_delta_max: float = 0.1
 
 
 class RobustSmcState:
-    __slots__ = ("z",)
+    """z the integral's contribution [N m]; n_rel the periods of the open release (0: none);
+    n_ok the periods since the last probe; mu_ref the best road estimate since the slip
+    settled (0: none yet); x2_f, x2_top, n_flat the plateau test on the wheel speed [rad/s];
+    confirmed: the low-speed confirmation was made; mu_f the road estimate filtered over
+    mu_tau_s, which the fall is judged on (0: none yet); n_floor the periods the request
+    has been held up by the floor, s_floor the sliding variable when that began; mu_c the
+    road estimate the target and the equivalent control use, filtered over road_tau_s
+    (0: none yet). The peak search: lam_s its target (0: not started), n_s the periods into
+    its step (0: (re)start), f_a and l_a the adhesion and |slip| measured over the last
+    step's second half (f_a 0: none yet), d_s the last move (after a restart the
+    exploration planned), a_s the slip error's running
+    mean, x1_m the speed estimate at the step's middle [rad/s], l_sum the sum of |slip|
+    since then."""
 
-    z: float  # integral contribution [N m]
+    __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor",
+                 "s_floor", "mu_c", "lam_s", "n_s", "f_a", "l_a", "d_s", "a_s", "x1_m", "l_sum")  # fmt: skip
 
-    def __init__(self, z: float = 0.0) -> None:
+    z: float
+    n_rel: int
+    n_ok: int
+    mu_ref: float
+    x2_f: float
+    x2_top: float
+    n_flat: int
+    confirmed: bool
+    mu_f: float
+    n_floor: int
+    s_floor: float
+    mu_c: float
+    lam_s: float
+    n_s: int
+    f_a: float
+    l_a: float
+    d_s: float
+    a_s: float
+    x1_m: float
+    l_sum: float
+
+    def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
+                 x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0,
+                 n_floor: int = 0, s_floor: float = 0.0, mu_c: float = 0.0, lam_s: float = 0.0, n_s: int = 0,
+                 f_a: float = 0.0, l_a: float = 0.0, d_s: float = 0.0, a_s: float = 0.0, x1_m: float = 0.0,
+                 l_sum: float = 0.0) -> None:  # fmt: skip
         self.z = z
+        self.n_rel = n_rel
+        self.n_ok = n_ok
+        self.mu_ref = mu_ref
+        self.x2_f = x2_f
+        self.x2_top = x2_top
+        self.n_flat = n_flat
+        self.confirmed = confirmed
+        self.mu_f = mu_f
+        self.n_floor = n_floor
+        self.s_floor = s_floor
+        self.mu_c = mu_c
+        self.lam_s = lam_s
+        self.n_s = n_s
+        self.f_a = f_a
+        self.l_a = l_a
+        self.d_s = d_s
+        self.a_s = a_s
+        self.x1_m = x1_m
+        self.l_sum = l_sum
+
+    def searched(self, lam_s: float, n_s: int, f_a: float, l_a: float, d_s: float, a_s: float, x1_m: float,
+                 l_sum: float) -> RobustSmcState:  # fmt: skip
+        """This state with the peak search's fields replaced."""
+        return RobustSmcState(self.z, self.n_rel, self.n_ok, self.mu_ref, self.x2_f, self.x2_top, self.n_flat,
+                              self.confirmed, self.mu_f, self.n_floor, self.s_floor, self.mu_c, lam_s, n_s, f_a,
+                              l_a, d_s, a_s, x1_m, l_sum)  # fmt: skip
 
 
 class RobustSmc:
@@ -99,6 +267,23 @@ class RobustSmc:
             q = r.q_max_T / T
         self.q = q
         self.ki = r.ki_over_q2 * q * q
+        # Reaching from short of the target (the wheel rolls too freely: its slip dynamics
+        # are stable there) at the rate the believed delay allows, without the margin for an
+        # unknown one: the stop's first tens of milliseconds count most.
+        Lb = T + r.delay_s
+        self.q_reach = min(r.qL_max / Lb, r.q_max_T / T) if r.reach_boost else 0.0
+        self._a = T / (T + r.tau_f_s)
+        self._n_settle = max(1, int(round(r.settle_s / T)))
+        self._n_flat = max(1, int(round(r.flat_s / T)))
+        self._n_min = max(1, int(round(r.min_release_s / T)))
+        self._n_max = max(self._n_min, int(round(r.max_release_s / T)))
+        self._n_gap = max(1, int(round(r.probe_gap_s / T)))
+        self._c = T / (T + r.mu_tau_s)
+        self._n_floor = max(1, int(round(r.floor_probe_s / T)))
+        self._e = T / (T + r.road_tau_s)
+        self._h = T / (T + r.search_osc_tau_s)
+        self._n_sstart = max(1, int(round(r.search_start_s / T)))
+        self._n_sstep = max(1, int(round(r.search_step_s / T)))
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -122,19 +307,146 @@ class RobustSmc:
             lim = 0.0
         x1c = x1 if x1 > MIN_SPEED_RADPS else MIN_SPEED_RADPS
         lam = slip(x1, x2)
+        mu_c = st.mu_c
+        if r.probe and mu_road == mu_road:
+            mu_c = mu_road if mu_c == 0.0 else mu_c + self._e * (mu_road - mu_c)
+            mu_road = mu_c
         lam_d = self.target(lambda_d, mu_road)
+        lam_s, n_s, f_a, l_a = st.lam_s, st.n_s, st.f_a, st.l_a
+        d_s, a_s, x1_m, l_sum = st.d_s, st.a_s, st.x1_m, st.l_sum
+        if r.probe and r.search and r.road_target and mu_road == mu_road:
+            lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum = self._search(st, x1, lam, lam_d)  # fmt: skip
+            if lam_s > 0.0:
+                lam_d = -lam_s
         s = lam - lam_d
         scale = mu_road / m.mu_p if mu_road == mu_road else 1.0
         mu_now = -m.mu(lam) * scale  # adhesion magnitudes while braking
         mu_d = -m.mu(lam_d) * scale
         decel = m.b1N * mu_now + m.a1 * x1c * x1c  # -dx1/dt [rad/s^2]
         t_ff = (m.b2N * mu_d + (1.0 + lam_d) * decel) / m.b3
+        if r.probe:
+            probe = self._probe(st, x1, x2, s, mu_road)
+            if probe is not None:
+                probe = probe.searched(lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0)
+                return probe, ControllerOutput(0.0, s, lam, self.q, False, False, lam_d)
         sw = s / r.phi if -r.phi < s < r.phi else (1.0 if s > 0.0 else -1.0)
         gain = x1c / m.b3
         brake = t_ff + gain * (self.q * s + r.eps * sw) + st.z
+        if s > r.phi and r.probe:
+            # At most the equilibrium torque again: an unknown brake lag then overshoots
+            # by (boost / J_w) x lag, not by the brake's full torque.
+            boost = gain * self.q_reach * (s - r.phi)
+            brake += boost if boost < t_ff else (t_ff if t_ff > 0.0 else 0.0)
         saturated = brake < 0.0 or brake > lim
         z = st.z
         if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
             z += p.period_s * gain * self.ki * s
-        brake = 0.0 if brake < 0.0 else (lim if brake > lim else brake)
-        return RobustSmcState(z), ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
+        floor = m.b2N * r.floor_mu / m.b3 if r.probe else 0.0
+        floor = lim if floor > lim else floor
+        n_floor = st.n_floor + 1 if brake < floor else 0
+        s_floor = s if st.n_floor == 0 else st.s_floor
+        brake = floor if brake < floor else (lim if brake > lim else brake)
+        mu_ref, mu_f = st.mu_ref, st.mu_f
+        if mu_road == mu_road:  # unfiltered until settled: it converges from the model's peak then
+            mu_f = mu_road if st.n_ok < self._n_settle else mu_f + self._c * (mu_road - mu_f)
+        if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_f > mu_ref:
+            mu_ref = mu_f
+        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor, s_floor, mu_c,
+                             lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum)  # fmt: skip
+        return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
+
+    def _search(self, st: RobustSmcState, x1: float, lam: float,
+                lam_d: float) -> tuple[float, int, float, float, float, float, float, float]:  # fmt: skip
+        """The peak search's fields this period: (lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum)."""
+        r, m = self.r, self.model
+        lam_s, n_s, f_a, l_a, d_s = st.lam_s, st.n_s, st.f_a, st.l_a, st.d_s
+        if st.n_ok < self._n_sstart or x1 < r.search_min_speed_radps:
+            return lam_s, 0, f_a, l_a, 0.0, st.a_s, 0.0, 0.0
+        if n_s == 0:
+            # (Re)start from the table's target (or the last search's): the first step measures
+            # the adhesion there (f_a = 0: none yet), then one step of search_first, up from
+            # the table's target, down from the last search's (after a probe the slip is
+            # re-taken at speeds where past the peak the wheel runs away faster).
+            if lam_s > 0.0:
+                return self._clamp_s(lam_s), 1, 0.0, 0.0, -r.search_first_again, st.a_s, 0.0, 0.0
+            return self._clamp_s(-lam_d), 1, 0.0, 0.0, r.search_first, st.a_s, 0.0, 0.0
+        cur = -lam_d if lam_s <= 0.0 else lam_s
+        e = -lam - cur
+        a_s = st.a_s + self._h * ((e if e > 0.0 else -e) - st.a_s)
+        n_s += 1
+        x1_m, l_sum = st.x1_m, st.l_sum
+        half = self._n_sstep // 2
+        if n_s == self._n_sstep - half:
+            x1_m, l_sum = x1, 0.0
+        elif n_s > self._n_sstep - half:
+            l_sum -= lam
+        if n_s < self._n_sstep:
+            return lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum
+        # The adhesion over the step's second half from the vehicle's deceleration: the matched
+        # injection makes x1_hat integrate the true deceleration (the road curve's shape does
+        # not enter it, while mu_road carries the nominal curve's until it has converged).
+        dt = half * self.p.period_s
+        f = ((x1_m - x1) / dt - m.a1 * x1 * x1) / m.b1N
+        lm = l_sum / half
+        move = 0.0
+        if a_s > r.search_osc:
+            # The slip cannot be held: past the peak the wheel's own dynamics are unstable
+            # (or the brake is slower than believed: not below osc_floor of the table's target).
+            if lam_s - r.search_delta >= -r.search_osc_floor * lam_d:
+                move = -r.search_delta
+        elif f_a <= 0.0 or f <= 0.0:
+            move = d_s if f > 0.0 else 0.0  # the exploration planned at the (re)start
+        else:
+            dl = lm - l_a
+            df = f - f_a
+            adl = dl if dl > 0.0 else -dl
+            tol = r.search_thr_rel * f * adl
+            tol = tol if tol > r.search_df_abs else r.search_df_abs
+            if adl >= 0.25 * (d_s if d_s > 0.0 else -d_s) and adl > 0.003:
+                # Towards the rising force, by search_delta or more on a steep slope (the
+                # relative slope times search_gain, at most search_delta_max).
+                up = 1.0 if dl * df > 0.0 else -1.0
+                size = r.search_gain * (df if df > 0.0 else -df) / (f * adl)
+                size = r.search_delta if size < r.search_delta or a_s > r.search_steady else size
+                size = r.search_delta_max if size > r.search_delta_max else size
+                if df > tol or df < -tol:
+                    move = size * up
+        return self._clamp_s(lam_s + move), 1, f, lm, move, a_s, 0.0, 0.0
+
+    def _clamp_s(self, lam_s: float) -> float:
+        """The search's target within its bounds."""
+        lo, hi = self.r.search_min, self.r.search_max
+        return lo if lam_s < lo else (hi if lam_s > hi else lam_s)
+
+    def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float) -> RobustSmcState | None:
+        """The release's state while the brake is to be off this period, else None."""
+        r = self.r
+        confirmed = st.confirmed
+        if st.n_rel == 0:
+            # The fall: probe_drop of the reference, plus an absolute floor, probe_drop_abs,
+            # for the estimate's noise (the wheel's acceleration noise over b2N), which
+            # on ice is a large fraction of the road's 0.05.
+            fallen = st.mu_f < (1.0 - r.probe_drop) * st.mu_ref - r.probe_drop_abs
+            drop = st.mu_ref > 0.0 and fallen and st.n_ok >= self._n_gap
+            # Only on a low road: on a high one a speed estimate drifted low deepens the slip
+            # past the peak, where the force falls and the fall test sees it; ice's and
+            # snow's curves are flat there.
+            low = not confirmed and x1 < r.confirm_speed_radps and st.mu_f < r.confirm_below_mu
+            stuck = st.n_floor >= self._n_floor and s <= st.s_floor + 0.01
+            if not (drop or low or stuck):
+                return None
+            confirmed = confirmed or low
+            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f, 0, 0.0, st.mu_c)
+        # In a release: the wheel spins up to the car's speed; end once it levels off.
+        x2_f = st.x2_f + self._a * (x2 - st.x2_f)
+        x2_top, n_flat = st.x2_top, st.n_flat + 1
+        tol = r.rise_tol_radps + r.rise_tol_rel * x2_top
+        if x2_f > x2_top + tol:
+            x2_top, n_flat = x2_f, 0
+        n = st.n_rel + 1
+        mu = mu_road if mu_road == mu_road else self.model.mu_p
+        # Longer than the observer's plateau (factor 4 there), so it has anchored by now.
+        n_need = plateau_periods(self._n_flat, tol, self.model.b2N * mu * self.p.period_s, 6.0)
+        if (n > self._n_min and n_flat > n_need) or n > self._n_max:
+            return None  # the brake comes back this period
+        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f, 0, 0.0, st.mu_c)

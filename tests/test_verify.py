@@ -132,12 +132,71 @@ def test_bad_flags_get_one_line_errors(argv, words, capsys, tmp_path):
     assert words in err and "\n" not in err
 
 
-@pytest.mark.parametrize("surface", ["dry", "wet"])
-@pytest.mark.parametrize("name", ["nominal", "J_w -10 %", "J_w +10 %", "ECU period 10 ms"])
-def test_envelope_corners_that_hold(surface, name):
-    """The corners of issue 12's envelope the SMC holds today (README, "Robustness envelope"):
-    the stop completes, no lock above 15 km/h beyond 0.1 s, within 10 % of the limit."""
+def _holds(surface: str, name: str) -> None:
     from tools.verify.envelope import CORNERS, corner
 
     stopped, lock, ratio = corner(surface, CORNERS[name])
-    assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio <= 1.10
+    assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio <= 1.10, (stopped, lock, ratio)
+
+
+# The worst corners the SMC holds (README, "Robustness envelope"): before the anchored
+# reference speed each of these did not stop or locked the wheel for seconds.
+@pytest.mark.parametrize("surface,name", [
+    ("snow", "mass -20 %"),
+    ("ice", "mass +30 %"),
+    ("dry", "lag 20 ms + dead 5 ms"),
+    ("wet", "noise 0.5 rad/s"),
+    ("snow", "48-tooth wheel"),
+])  # fmt: skip
+def test_envelope_worst_corners_hold(surface, name):
+    """The stop completes, no lock above 15 km/h beyond 0.1 s, within 10 % of the limit."""
+    _holds(surface, name)
+
+
+# The paper's curve at the envelope's upper end of lambda_p, on a 0.8 road: the table of
+# Burckhardt's surfaces targets 0.10 there (58 % of the peak, 1.70 x limit before the peak
+# search); the search climbs to about 0.25. And dry asphalt's curve after a jump to 0.2,
+# whose peak stays at 0.17 while the table targets snow's 0.06 (1.110 before).
+@pytest.mark.parametrize("surface,name", [
+    ("paper 0.30", "nominal"),
+    ("paper 0.30", "ECU period 10 ms"),
+    ("dry", "jump to 0.2 at 1 s"),
+])  # fmt: skip
+def test_envelope_peak_search_corners_hold(surface, name):
+    _holds(surface, name)
+
+
+def test_paper_curve_at_lambda_p_0_06_completes_every_stop():
+    """Not within 10 % (README), but the stop completes without a lock in the corners that
+    did not stop before the peak search (the brake lag and the 48-tooth wheel)."""
+    from tools.verify.envelope import CORNERS, corner
+
+    for name in ("lag 20 ms + dead 5 ms", "48-tooth wheel"):
+        stopped, lock, ratio = corner("paper 0.06", CORNERS[name])
+        assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio < 2.0, (name, stopped, lock, ratio)
+
+
+# Measured not to hold yet (README, "Robustness envelope"): the paper's curve at lambda_p
+# 0.06 on every corner (its peak lies below the least target, 0.08, and past it the wheel is
+# unstable faster than the loop's delay allows the law to correct), and at lambda_p 0.30
+# the corners whose stops the peak search cannot make short enough.
+FAILING_PAPER_030 = ("mass -20 %", "lag 20 ms + dead 5 ms", "jump to 0.2 at 1 s")
+
+
+def _failing(surface: str, name: str) -> bool:
+    return surface == "paper 0.06" or (surface == "paper 0.30" and name in FAILING_PAPER_030)
+
+
+def _grid() -> list:
+    from tools.verify.envelope import CORNERS, SURFACES
+
+    # Strict: a change that makes a failing cell hold, or breaks another, shows here.
+    return [pytest.param(s, n, marks=pytest.mark.xfail(strict=True, reason="measured outside the envelope"))
+            if _failing(s, n) else (s, n) for n in CORNERS for s in SURFACES]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surface,name", _grid())
+def test_envelope_full_grid(surface, name):
+    """Every corner of tools/verify/envelope.py on every surface."""
+    _holds(surface, name)
