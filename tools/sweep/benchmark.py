@@ -3,9 +3,11 @@
 
 Printed as runs per second and as ratios:
 - parallel efficiency = rate(2 workers) / (2 rate(1 worker)), for the pool and for Dask;
-- the executor's overhead per run = time on 1 worker / time in this process - 1
-  (pickling, batching, the results' way back; the pool's start, once a sweep, is printed
-  apart), and Dask's over the pool's at 2 workers;
+- the executor's overhead per run = the 1-worker pool's wall time over the CPU time its
+  runs took in the worker - 1 (submitting, pickling, the results' way back, idle gaps; the
+  pool's start, once a sweep, is printed apart), beside the same pool against the runs in
+  this process (which also holds the Dask cluster's scheduler thread), and Dask's over
+  the pool's at 2 workers;
 - the runs' CPU seconds, measured inside whichever process ran each batch (less disturbed
   by other load on the machine than wall time): in a worker against in this process, and
   two workers at once against one (a bound on any executor's efficiency).
@@ -137,7 +139,10 @@ def measure(spec: SweepSpec, runs: list[Run], rounds: int = 5) -> dict[str, Any]
     per_round = {
         "parallel_efficiency_processes": [a / (2 * b) for a, b in zip(wall["processes x1"], wall["processes x2"])],
         "parallel_efficiency_dask": [a / (2 * b) for a, b in zip(wall["processes x1"], wall["dask x2"])],
-        "overhead_per_run_processes": [a / b - 1.0 for a, b in zip(wall["processes x1"], wall["in-process"])],
+        # The executor's own time per run: the pool's wall time beyond the runs' CPU time in its
+        # worker (submitting, pickling, the results' way back, idle gaps), over that CPU time.
+        "overhead_per_run_processes": [a / b - 1.0 for a, b in zip(wall["processes x1"], cpu["processes x1"])],
+        "processes_x1_over_in_process": [a / b - 1.0 for a, b in zip(wall["processes x1"], wall["in-process"])],
         "dask_over_processes_x2": [a / b - 1.0 for a, b in zip(wall["dask x2"], wall["processes x2"])],
         # Two runs at once cost more CPU each than one alone (shared caches and memory, the
         # hypervisor): a bound on any executor's efficiency, 1 / (1 + this).
@@ -182,8 +187,9 @@ def report(r: dict[str, Any]) -> str:
               row("parallel_efficiency_processes", "parallel efficiency, processes x2 / (2 x processes x1)", ".3f",
                   " (target >= 0.85)"),
               row("parallel_efficiency_dask", "parallel efficiency, dask x2 / (2 x processes x1)", ".3f"),
-              row("overhead_per_run_processes", "executor overhead per run, processes x1 / in-process - 1", "+.3f",
+              row("overhead_per_run_processes", "executor overhead per run, processes x1 wall / its runs' CPU - 1", "+.3f",
                   " (target <= 0.05)"),
+              row("processes_x1_over_in_process", "processes x1 / in-process - 1 (wall)", "+.3f"),
               row("dask_over_processes_x2", "dask x2 / processes x2 - 1", "+.3f"),
               row("cpu_processes_x1_over_in_process", "CPU of the runs, processes x1 / in-process - 1", "+.3f"),
               row("cpu_two_at_once_over_one", "CPU per run, two at once / one alone - 1", "+.3f")]  # fmt: skip

@@ -86,10 +86,11 @@ def expand(spec: SweepSpec) -> list[Run]:
     return runs
 
 
-def batches(runs: list[Any], workers: int, *, per_worker: int = 4, max_size: int = 8) -> list[list[Any]]:
-    """Runs in chunks for the executors: about ``per_worker`` chunks a worker (so that a
-    slow chunk cannot idle the others for long), at most ``max_size`` runs each (so that
-    the progress bar moves and Ctrl-C keeps all but the last seconds), at least one run.
-    A task costs the pool about a millisecond, a run 0.1-10 s: 8 runs make it negligible."""
+def batches(runs: list[Any], workers: int, *, per_worker: int = 16, max_size: int = 8) -> list[list[Any]]:
+    """Runs in chunks for the executors: about ``per_worker`` chunks a worker (so that the
+    last chunks, which leave the other workers idle while they finish, are short: with 4 a
+    worker a 96-run sweep on 2 workers lost about a tenth of its time in that tail), at most
+    ``max_size`` runs each (so that the progress bar moves and Ctrl-C keeps all but the last
+    seconds), at least one run. A task costs the pool about a millisecond, a run 0.04-10 s."""
     size = max(1, min(max_size, -(-len(runs) // max(1, workers * per_worker))))
     return [runs[i : i + size] for i in range(0, len(runs), size)]
