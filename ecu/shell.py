@@ -69,7 +69,7 @@ class EcuShell:
         node, io, uds = self.node, self.io, self.node.uds
         uds_id = uds.rx_id
         timeout_s = node.timeout_s
-        # One clock, read once per wake-up: inside the TCG guest (HPET) a read costs 6 us.
+        # One clock for the loop and the node (inside the TCG guest, HPET, a read costs 6 us).
         clock = time.perf_counter
         last_s = idle_since = answered_s = serviced_s = clock()  # last frame, answered WheelSpeed, UDS run
         while not node.stop_requested:
