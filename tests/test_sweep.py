@@ -302,6 +302,18 @@ def test_a_dead_worker_gives_error_rows_and_resume_runs_them_again(tmp_path, mon
     assert ran == [[1]] and after.loc[1, "status"] == "ok" and after.loc[2, "error"] == "ScenarioError: kept"
 
 
+@pytest.mark.parametrize("n,workers", [(0, 2), (1, 2), (7, 1), (96, 2), (2000, 2), (10_000, 8)])
+def test_batches_cover_the_runs_in_order_shrinking_to_single_runs(n, workers):
+    from tools.sweep.runs import batches
+
+    parts = batches(list(range(n)), workers)
+    assert [r for b in parts for r in b] == list(range(n))
+    sizes = [len(b) for b in parts]
+    assert all(1 <= s <= 8 for s in sizes) and sizes == sorted(sizes, reverse=True)
+    if n >= 8 * workers:  # the tail: the last chunk of every worker is a single run
+        assert sizes[-workers:] == [1] * workers and sizes[0] == 8
+
+
 def test_the_benchmark_pairs_its_ratios_within_rounds(tmp_path):
     """The plumbing of ``tools.sweep.benchmark`` (its figures are for the benchmark itself):
     every configuration timed once a round, each ratio per round, the reported one their median."""
@@ -313,4 +325,8 @@ def test_the_benchmark_pairs_its_ratios_within_rounds(tmp_path):
     assert all(len(v) == 3 and min(v) > 0 for v in r["wall_s_per_round"].values())
     for key in ("parallel_efficiency_processes", "overhead_per_run_processes", "parallel_efficiency_dask"):
         assert len(r["per_round"][key]) == 3 and r[key] == sorted(r["per_round"][key])[1]
+    # The overhead is the pool's wall time beyond its worker's time in the runs, which lies inside it.
+    w, inner = r["wall_s_per_round"]["processes x1"], r["inner_wall_s_per_round"]["processes x1"]
+    assert all(0 < i < x for i, x in zip(inner, w))
+    assert r["per_round"]["overhead_per_run_processes"] == [x / i - 1.0 for x, i in zip(w, inner)]
     assert "target >= 0.85" in report(r)

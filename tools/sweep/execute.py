@@ -144,12 +144,26 @@ def run_processes(runs: list[Run], base: Document, metrics: tuple[str, ...], mod
             ex.shutdown(wait=True, cancel_futures=True)
 
 
+# A LocalCluster without a dashboard has no use for the workers' statistical profiler (a
+# stack sample every 10 ms in every worker) or for ticks and monitors ten times a second; with
+# Dask's defaults an idle 2-worker cluster took 9-11 % of this machine's 2 CPUs, with these 2 %.
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 def local_cluster(workers: int) -> Any:
-    """A Dask LocalCluster of ``workers`` single-threaded processes, on loopback only, no dashboard."""
+    """A Dask LocalCluster of ``workers`` single-threaded processes, on loopback only, no
+    dashboard (``LOCAL_CLUSTER_CONFIG``; a cluster at ``--scheduler`` keeps its own)."""
+    import dask
     from distributed import LocalCluster
 
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, silence_logs=40)  # fmt: skip
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # the nannies hand it to their workers
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address=None, silence_logs=40)  # fmt: skip
 
 
 def run_dask(runs: list[Run], base: Document, metrics: tuple[str, ...], mode: str, workers: int,

@@ -86,11 +86,19 @@ def expand(spec: SweepSpec) -> list[Run]:
     return runs
 
 
-def batches(runs: list[Any], workers: int, *, per_worker: int = 16, max_size: int = 8) -> list[list[Any]]:
-    """Runs in chunks for the executors: about ``per_worker`` chunks a worker (so that the
-    last chunks, which leave the other workers idle while they finish, are short: with 4 a
-    worker a 96-run sweep on 2 workers lost about a tenth of its time in that tail), at most
-    ``max_size`` runs each (so that the progress bar moves and Ctrl-C keeps all but the last
-    seconds), at least one run. A task costs the pool about a millisecond, a run 0.04-10 s."""
-    size = max(1, min(max_size, -(-len(runs) // max(1, workers * per_worker))))
-    return [runs[i : i + size] for i in range(0, len(runs), size)]
+def batches(runs: list[Any], workers: int, *, share: int = 4, max_size: int = 8) -> list[list[Any]]:
+    """Runs in chunks for the executors, in run order, each a 1/``share`` of the runs left
+    per worker, at most ``max_size`` runs and at least one (guided self-scheduling,
+    Polychronopoulos and Kuck 1987, with a smaller share): the first chunks are large (few
+    tasks: a task costs the pool about a millisecond, a run 0.04-10 s) and the last ones a
+    single run, so that the tail, in which the other workers wait for the last chunk, is
+    about one run (with equal chunks of 3 runs a 96-run sweep on 2 workers lost a few per
+    cent of its wall time there). ``max_size`` keeps the progress bar moving and lets Ctrl-C
+    keep all but the last seconds."""
+    out: list[list[Any]] = []
+    i, per = 0, max(1, workers) * share
+    while i < len(runs):
+        size = max(1, min(max_size, -(-(len(runs) - i) // per)))
+        out.append(runs[i : i + size])
+        i += size
+    return out
