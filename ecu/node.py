@@ -65,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    dbc.settle_heap()  # no full collection of the start-up's objects mid-loop
     print(f"abs-ecu: ready on {bus.channel_info} ({cfg.controller} controller, {cfg.feedback} feedback)", flush=True)
     status = 0
     try:

@@ -73,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, stop)
     if args.record:
         shell.record_to(args.record)
+    dbc.settle_heap()  # no full collection of the start-up's objects mid-loop
     print(f"abs-plant: ready on {bus.channel_info} ({args.mode})", flush=True)
     status = 0
     try:

@@ -264,3 +264,33 @@ def test_lockstep_of_the_nodes_in_one_thread_equals_offline_sim(name):
     assert len(trace["t_s"]) == len(sim["t_s"]) and set(trace) == set(sim)
     for col, values in trace.items():
         np.testing.assert_allclose(values, sim[col], atol=1e-9, rtol=0, err_msg=col)
+
+
+@pytest.mark.parametrize("main, argv, status", [
+    ("ecu.node", ["--max-idle", "0.05"], 0),
+    ("plant_emulator.node", ["--wait-start", "--start-timeout", "0.05"], 3),
+])  # fmt: skip
+def test_a_node_freezes_its_start_up_heap_before_its_loop(main, argv, status, monkeypatch, tmp_path):
+    """Both nodes' processes keep the objects of their start-up (imports, DBC, configuration)
+    out of the collector's walks (``dbc.settle_heap``), so that no full collection of them
+    stalls the loop; the loop's own objects are still collected."""
+    import gc
+    import importlib
+
+    frozen: list[int] = []
+    real = dbc.settle_heap
+
+    def settle() -> None:
+        real()
+        frozen.append(gc.get_freeze_count())
+
+    monkeypatch.setattr(dbc, "settle_heap", settle)
+    try:
+        ch = f"test-{next(_channels)}"
+        dbc.keygen(tmp_path / "bench.key")
+        args = ["--scenario", "dry", "--interface", "virtual", "--channel", ch, "--key-file", str(tmp_path / "bench.key"),
+                *argv]  # fmt: skip
+        assert importlib.import_module(main).main(args) == status
+        assert frozen and frozen[0] > 10_000 and gc.isenabled()
+    finally:
+        gc.unfreeze()
