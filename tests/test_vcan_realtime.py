@@ -6,9 +6,11 @@ the plant has ended the stop, Ctrl-C (SIGINT) ends the ECU, as in a terminal. Bo
 share a fresh SecOC key and record every period. The dry stop (Burckhardt dry, state
 feedback, 25 m/s), one test per ECU period:
 
-* 10 ms, a production period: the stop completes with the true slip on its target (an
-  expected failure, with the figures, where the plant itself cannot keep its clock: in the
-  TCG guest on a loaded 2-core host it needed 11.6 ms a period, see the README);
+* 10 ms, a production period, one run judged twice: the stop completes with the true slip
+  on its target (an expected failure only where the plant cannot keep its clock in most
+  periods: the machine, not the bench); and nearly every period applies a command of its
+  own (an expected failure for now: in the TCG guest the plant's last 0.3 s, below 4 m/s,
+  need 58-317 RK4 substeps a period, more than 10 ms of Python there; see the README);
 * 1 ms, which the Python nodes cannot hold in the TCG guest (12-30x slower there): no
   command older than the plant's ``MAX_CMD_AGE_PERIODS`` is applied (its record's
   ``cmd_age_periods``, each checked against a BrakeCmd in the capture), and every answer
@@ -21,6 +23,7 @@ records and the capture). Short runs: a Python process takes 10-60 s to start in
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -29,7 +32,7 @@ import signal
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import pytest
@@ -50,7 +53,7 @@ pytestmark = pytest.mark.vcan
 SCENARIO = "dry"
 SLIP_TOL = 0.005  # true slip vs target, rms once settled (summary.json's slip_error_rms)
 START_S = 0.2  # the 10 ms run is judged after this (the nodes' first periods carry one-off costs)
-BEHIND_MAX = 0.1  # the plant a whole period behind its clock in more periods than this: the machine cannot run it
+BEHIND_MAX = 0.5  # the plant a whole period behind its clock in more periods than this: the machine cannot run it
 LATE_SLACK_US = 200.0  # the capture's and the ECU's clocks read a frame's times a few us apart
 SHM = Path("/dev/shm")
 
@@ -145,14 +148,22 @@ def _ffill(x: np.ndarray) -> np.ndarray:
     return out
 
 
+@contextlib.contextmanager
+def shm_dir(dest: Path) -> Iterator[Path]:
+    """A folder in the guest's memory (/dev/shm) for the nodes' records, copied to ``dest`` at the end."""
+    base = Path(tempfile.mkdtemp(prefix="abs-bench-rt-", dir=SHM)) if SHM.is_dir() and os.access(SHM, os.W_OK) else dest
+    try:
+        yield base
+    finally:
+        if base != dest:
+            shutil.copytree(base, dest / "run", dirs_exist_ok=True)
+            shutil.rmtree(base, ignore_errors=True)
+
+
 @pytest.fixture
-def run_dir(tmp_path: Path):
-    """A folder in the guest's memory (/dev/shm) for the nodes' records, copied to ``tmp_path`` at the end."""
-    base = Path(tempfile.mkdtemp(prefix="abs-bench-rt-", dir=SHM)) if SHM.is_dir() and os.access(SHM, os.W_OK) else tmp_path
-    yield base
-    if base != tmp_path:
-        shutil.copytree(base, tmp_path / "run", dirs_exist_ok=True)
-        shutil.rmtree(base, ignore_errors=True)
+def run_dir(tmp_path: Path) -> Iterator[Path]:
+    with shm_dir(tmp_path) as d:
+        yield d
 
 
 def _report(run: RealtimeRun) -> None:
@@ -167,35 +178,50 @@ def _ended_cleanly(run: RealtimeRun) -> None:
     assert run.plant_meta["authenticated"] and run.ecu_meta["authenticated"]
 
 
-@pytest.mark.xfail(strict=False, reason="open (issue 13): in the TCG guest the three processes do not yet hold "
-                   "a 10 ms period with the slip on target; the test runs and reports its figures, XPASS when it holds")
-def test_at_10_ms_the_stop_completes_with_the_slip_on_target(run_dir: Path) -> None:
-    run = run_realtime(run_dir, "10 ms")
-    _report(run)
-    check_on_target(run)
+@pytest.fixture(scope="module")
+def run_10_ms(tmp_path_factory: pytest.TempPathFactory):
+    """The 10 ms run, once for the two tests that judge it (a run costs a minute or more in the guest)."""
+    with shm_dir(tmp_path_factory.mktemp("rt10")) as out:
+        run = run_realtime(out, "10 ms")
+        _report(run)
+        yield run
 
 
-def check_on_target(run: RealtimeRun) -> None:
-    """The 10 ms run's assertions; an expected failure, with its figures, where the plant
-    itself cannot keep its clock (a whole period behind in more than ``BEHIND_MAX`` of the
-    periods: then no ECU can answer in time, and the run measures the machine, not the bench)."""
-    _ended_cleanly(run)
-    plant, p, s = run.plant, run.plant_meta, run.summary
+def _machine_holds_the_plant(run: RealtimeRun) -> None:
+    """An expected failure, with the figures, where the plant itself cannot keep its clock (a
+    whole period behind in more than ``BEHIND_MAX`` of the periods: then no ECU can answer in
+    time, and the run measures the machine, not the bench: e.g. the guest beside other jobs)."""
+    p, s = run.plant_meta, run.summary
     if p["late_periods"] > BEHIND_MAX * p["periods"]:
         t = run.timing()
         pytest.xfail(f"the plant could not hold {run.period_s * 1e3:g} ms here: a whole period behind its clock in "
                      f"{p['late_periods']} of {p['periods']} periods, WheelSpeed every {t['mean_period_ms']:.1f} ms "
                      f"on average, ECU reaction p50 {t['reaction_p50_ms']:.1f} ms; slip error rms "
-                     f"{s['slip_error_rms']:.3f}, stop in {s['end_time_s']:.2f} s")  # fmt: skip
-    assert p["stopped"] and s["v_end_mps"] < 0.6, s
+                     f"{s['slip_error_rms']}, stop in {s['end_time_s']:.2f} s")  # fmt: skip
+
+
+def test_at_10_ms_the_stop_completes_with_the_slip_on_target(run_10_ms: RealtimeRun) -> None:
+    run = run_10_ms
+    _ended_cleanly(run)
+    _machine_holds_the_plant(run)
+    s = run.summary
+    assert run.plant_meta["stopped"] and s["v_end_mps"] < 0.6, s
     assert s["settling_time_s"] is not None and s["slip_error_rms"] <= SLIP_TOL, s
-    # A production period is one the nodes hold: past their first periods (one-off costs: the
-    # first frames through a fresh socket, the first fault written to the record) every
-    # period applies an ECU command, and nearly every one came in its own period.
+
+
+@pytest.mark.xfail(strict=False, reason="open (issue 13): in the TCG guest the plant's last 0.3 s (below 4 m/s, up to "
+                   "317 RK4 substeps a period) take more than 10 ms a period; XPASS when it holds")
+def test_at_10_ms_nearly_every_period_applies_a_command_of_its_own(run_10_ms: RealtimeRun) -> None:
+    """A production period is one the nodes hold: past their first periods (one-off costs: the
+    first frames through a fresh socket, the first fault written to the record) every period
+    applies an ECU command, and nearly every one came in its own period."""
+    run = run_10_ms
+    _ended_cleanly(run)
+    plant = run.plant
     after = plant["t_s"] >= START_S
     assert np.isfinite(plant["cmd_age_periods"][after]).all(), "the plant fell back to the driver's demand"
     missed = (plant["cmd_received"] == 0) | (plant["cmd_late"] == 1)
-    assert missed[after].mean() <= 0.02, (int(missed[after].sum()), p)
+    assert missed[after].mean() <= 0.02, (int(missed[after].sum()), run.plant_meta)
 
 
 def test_at_1_ms_no_stale_command_is_applied_and_every_late_period_is_counted(run_dir: Path) -> None:
