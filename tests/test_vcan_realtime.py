@@ -209,8 +209,8 @@ def test_at_10_ms_the_stop_completes_with_the_slip_on_target(run_10_ms: Realtime
     assert s["settling_time_s"] is not None and s["slip_error_rms"] <= SLIP_TOL, s
 
 
-@pytest.mark.xfail(strict=False, reason="open (issue 13): in the TCG guest the plant's last 0.3 s (below 4 m/s, up to "
-                   "317 RK4 substeps a period) take more than 10 ms a period; XPASS when it holds")
+@pytest.mark.xfail(strict=False, reason="not held yet: in the TCG guest the plant's last 0.3 s (below 4 m/s, up to 317 "
+                   "RK4 substeps a period) take more than 10 ms a period; XPASS when it holds")
 def test_at_10_ms_nearly_every_period_applies_a_command_of_its_own(run_10_ms: RealtimeRun) -> None:
     """A production period is one the nodes hold: past their first periods (one-off costs: the
     first frames through a fresh socket, the first fault written to the record) every period
