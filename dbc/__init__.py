@@ -47,7 +47,6 @@ from .messages import (
 )
 
 __all__ = [
-    "settle_heap",
     "CanFrame",
     "ERROR",
     "EXTENDED",
@@ -65,6 +64,7 @@ __all__ = [
     "RowRecorder",
     "read_record",
     "open_bus",
+    "settle_heap",
     "DBC_PATH",
     "MESSAGE_TYPES",
     "BenchCommand",
