@@ -15,8 +15,8 @@ tests all drive this same object. Per frame:
 * anything the bus contract refuses (DLC, E2E CRC, SecOC authenticator and freshness,
   E2E counter, range, unknown ID) is counted per reason and never used; every frame
   also goes to the intrusion detection (``dbc.intrusion``);
-* ``UdsRequest`` (ISO-TP frames of a tester) is queued for the UDS server (``ecu.uds``),
-  which the driver runs between control frames (``uds.service``).
+* a tester's UDS frames are not the node's: the diagnostic task serves them
+  (``ecu.diag_task``) from the state the driver publishes (``ecu.diag_board``).
 
 With a ``dbc.SecOC`` (the key) the node verifies the secured messages and authenticates
 its BrakeCmd; without, it ignores their SecOC bytes (the benchmark's unauthenticated
@@ -43,7 +43,6 @@ from . import record
 from .config import EcuConfig
 from .core import EcuInput, EcuMode, EcuOutput, EcuState
 from .supervisor import Supervisor, Verdict
-from .uds import UdsLink
 
 STATUS_EVERY: Final = 10  # EcuStatus and EcuDiag every 10 periods (10 ms at 1 ms)
 REF_SLOTS: Final = 16  # VehicleSpeedRef frames kept, by seq
@@ -87,7 +86,7 @@ class EcuNode:
         self.codec = dbc.get_codec()
         self.secoc = secoc
         accept = (dbc.WheelSpeed, dbc.VehicleSpeedRef, dbc.BenchControl)
-        self.rx = self.codec.receiver(accept=(*accept, dbc.UdsRequest), secoc=secoc)
+        self.rx = self.codec.receiver(accept=accept, secoc=secoc)
         self.tx = self.codec.transmitter(secoc)
         self.ids = IntrusionDetector(self.codec, tuple(dbc.frame_id(t) for t in accept))
         self.timeout_s = cfg.wheel_speed_timeout_periods * cfg.period_s
@@ -110,7 +109,6 @@ class EcuNode:
                                      timeout_periods=cfg.wheel_speed_timeout_periods,
                                      recovery_periods=cfg.recovery_periods)  # fmt: skip
         self.memory = self.supervisor.memory
-        self.uds = UdsLink(self)  # the diagnostic server, serviced by the driver between control frames
         self.rejections: dict[str, int] = {}
         self.rejected_total = 0
         self.handled = 0
@@ -209,8 +207,6 @@ class EcuNode:
             self.supervisor.rejected(r.reason, self._t_last)
         elif isinstance(r, dbc.BenchControl):
             self._on_bench_control(r)
-        elif isinstance(r, dbc.UdsRequest):
-            self.uds.feed(frame.arbitration_id, r.pdu)
         return None
 
     def _on_bench_control(self, r: dbc.BenchControl) -> None:

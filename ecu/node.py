@@ -1,9 +1,10 @@
 """``abs-ecu``: the ABS ECU node as a process on a ``can.BusABC``.
 
 Arguments, the bus, signals, one-line errors around ``ecu.shell.EcuShell`` (the I/O
-loop) and ``ecu.bus_node.EcuNode`` (what the node does per frame). Kept apart from them
-so that they can be compiled (``make native``) while ``python -m ecu.node`` still runs
-this file.
+loop) and ``ecu.bus_node.EcuNode`` (what the node does per frame), and the diagnostic task
+beside them (``ecu.diag_task.DiagProcess``, forked before the loop opens its bus: the UDS
+server in a process the loop preempts). Kept apart from them so that they can be compiled
+(``make native``) while ``python -m ecu.node`` still runs this file.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from scenarios.reader import ScenarioError
 from .bus_node import EcuNode
 from .config import ecu_config
 from .controller import CONTROLLERS
+from .diag_board import DiagBoard
+from .diag_task import DIAG_IDS, DiagProcess
 from .shell import EcuShell
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,14 +52,18 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, dbc.KeyFileError) as exc:
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2
+    board = DiagBoard()
+    diag = DiagProcess(cfg, board, args.interface, args.channel)
     try:
-        bus = dbc.open_bus(args.interface, args.channel)
+        diag.start()
+        bus = dbc.open_bus(args.interface, args.channel, refuse=DIAG_IDS)  # the diagnostic task's frames
     except dbc.BusOpenError as exc:
+        diag.stop()
         print(f"abs-ecu: error: {exc}", file=sys.stderr)
         return 2
     mode = None if args.mode is None else dbc.BenchMode[args.mode.upper()]
     node = EcuNode(cfg, secoc=secoc, mode=mode)
-    shell = EcuShell(node, bus)
+    shell = EcuShell(node, bus, board)
     if args.record:
         shell.record_to(args.record)
 
@@ -66,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     dbc.settle_heap()  # no full collection of the start-up's objects mid-loop
-    print(f"abs-ecu: ready on {bus.channel_info} ({cfg.controller} controller, {cfg.feedback} feedback)", flush=True)
+    print(f"abs-ecu: ready on {bus.channel_info} ({cfg.controller} controller, {cfg.feedback} feedback; "
+          f"diagnostics: {diag.description})", flush=True)  # fmt: skip
     status = 0
     try:
         shell.run(args.max_idle)
@@ -76,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shell.close_record()
         bus.shutdown()
+        diag.stop()
     rej = ", ".join(f"{k} {v}" for k, v in sorted(node.rejections.items())) or "none"
     ids = ", ".join(f"{i} {'+'.join(kinds)}" for i, kinds in node.ids.report().items()) or "none"
     print(f"abs-ecu: {node.handled} periods handled, rejected: {rej}, timeouts {node.timeouts}, "

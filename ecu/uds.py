@@ -3,15 +3,17 @@
 udsoncan is a client library and no well-kept Python UDS *server* exists, so the server
 is ours, kept small and table-driven: ``SERVICES`` (service ID -> handler, the sessions it
 runs in), ``DIDS`` (data identifier -> its bytes, the sessions it is readable in) and
-``DTCS`` (fault kind of ``ecu.diagnostics.FaultMemory`` -> DTC number). ``UdsServer.handle``
-is pure bookkeeping on the node's state: one request in, one response (or none) out.
+``ecu.dtcs.DTCS`` (fault kind of ``ecu.diagnostics.FaultMemory`` -> DTC number).
+``UdsServer.handle`` is pure bookkeeping: one request in, one response (or none) out, on
+the ECU's state as its diagnostic board shows it (``ecu.diag_board.DiagView``, read once
+per request); it reads nothing of the ECU node itself, so it runs apart from the control
+loop, in the diagnostic task (``ecu.diag_task``), and a tester can never delay a period.
 
-``UdsLink`` puts the server behind can-isotp's ``TransportLayerLogic``: the transport
-without threads or sockets, its rxfn a queue of received frames and its txfn a list of
-frames to send, so that ``ecu.bus_node.EcuNode`` stays sans I/O. can-isotp's timers
-(N_Bs, N_Cr) read its own clock. The shell (``ecu.shell``) calls ``UdsLink.service`` only
-after the BrakeCmd of a period is out or while no WheelSpeed comes: diagnostics never
-delay the control path.
+``UdsLink`` puts the server behind can-isotp's ``TransportLayerLogic`` (the transport
+without threads or sockets: its rxfn a queue of received frames, its txfn a list of frames
+to send; its timers N_Bs and N_Cr read its own clock), for the buses without the kernel's
+ISO-TP (the remote hub, python-can's virtual bus); on SocketCAN with the can-isotp module
+the kernel does the transport (``ecu.diag_task``).
 
 Negative responses follow ISO 14229-1's order of checks: service (0x11), service in the
 active session (0x7F), length (0x13), sub-function (0x12), identifier or DTC group in range
@@ -45,8 +47,13 @@ import isotp
 import dbc
 from dbc import CanFrame
 
+from .diag_board import DiagView
+from .dtcs import DTC_BY_NUMBER, DTC_FAULTS, DTCS, REASONS, Dtc
+
 if TYPE_CHECKING:
-    from .bus_node import EcuNode
+    from .config import EcuConfig
+
+__all__ = ["DTCS", "DTC_BY_NUMBER", "DTC_FAULTS", "REASONS", "Dtc", "UdsServer", "UdsLink", "DIDS", "SERVICES"]
 
 DEFAULT: Final = 0x01  # DiagnosticSessionControl sub-functions: the sessions
 EXTENDED: Final = 0x03
@@ -92,51 +99,6 @@ class Nrc(Exception):
         self.code = code
 
 
-@dataclass(frozen=True)
-class Dtc:
-    """A DTC: 3 bytes, SAE J2012 style (letter and 4 digits, then the failure type byte)."""
-
-    number: int
-    fault: str  # the fault memory's name of the fault kind
-    description: str
-    flag: dbc.FaultFlag | None = None  # the fault flag of a fault that holds the ECU in fallback
-
-    @property
-    def code(self) -> str:
-        """``C1020-64``: P/C/B/U from the top two bits, then four digits and the failure type."""
-        n = self.number
-        return f"{'PCBU'[n >> 22]}{(n >> 20) & 3}{(n >> 8) & 0xFFF:03X}-{n & 0xFF:02X}"
-
-
-_F = dbc.FaultFlag
-# Chassis (C1xxx) for the wheel-speed signal and the ECU, network (U1xxx) for frames. Failure
-# type bytes (SAE J2012-DA): 29 signal invalid, 2A stuck in range, 64 plausibility failure,
-# 81 invalid serial data, 82 alive or sequence counter wrong, 83 protection value (CRC)
-# wrong, 86 signal invalid, 87 missing message, 8F erratic, 92 performance.
-DTCS: Final[tuple[Dtc, ...]] = (
-    Dtc(0x502029, "SENSOR_DROPOUT", "wheel-speed sensor drop-out (no tooth edges)", _F.SENSOR_DROPOUT),
-    Dtc(0x50202A, "SENSOR_STUCK", "wheel-speed signal stuck while the braked wheel turns", _F.SENSOR_FAULT),
-    Dtc(0x502064, "SENSOR_IMPLAUSIBLE", "wheel-speed signal implausible (beyond the wheel's acceleration)",
-        _F.SENSOR_FAULT),  # fmt: skip
-    Dtc(0x504092, "DEADLINE_MISS", "BrakeCmd sent after the period's deadline"),
-    Dtc(0xD01087, "WHEEL_SPEED_TIMEOUT", "WheelSpeed missing for the timeout", _F.WHEEL_SPEED_TIMEOUT),
-    Dtc(0xD01187, "LOST_FRAMES", "WheelSpeed periods missing from the sequence"),
-    Dtc(0xD01081, "WRONG_DLC", "frame of a known message with a wrong DLC"),
-    Dtc(0xD01082, "REPEATED_COUNTER", "E2E alive counter repeated"),
-    Dtc(0xD01182, "SKIPPED_COUNTER", "E2E alive counter skipped"),
-    Dtc(0xD01083, "BAD_CRC", "E2E CRC wrong"),
-    Dtc(0xD01086, "OUT_OF_RANGE", "signal value out of range or not in its value table"),
-    Dtc(0xD02081, "UNKNOWN_ID", "frame with an identifier not in the bus contract"),
-    Dtc(0xD0308F, "ERROR_FRAME", "CAN error frames on the bus"),
-    # SecOC (U1011: a secured message) and the ECU's own handling of its input
-    Dtc(0xD01183, "BAD_MAC", "SecOC authenticator wrong: a frame forged without the key, or corrupted"),
-    Dtc(0xD01282, "STALE_FRESHNESS", "SecOC freshness not newer than the last accepted: a replay"),
-    Dtc(0x504192, "STALE_DROPPED", "WheelSpeed frames dropped unanswered: the ECU fell behind and answered the newest"),
-    Dtc(0xD02181, "BENCH_REFUSED", "BenchControl command refused in the node's state (dbc.bench_rules)"),
-)
-DTC_BY_NUMBER: Final = {d.number: d for d in DTCS}
-
-
 def status_names(status: int) -> list[str]:
     """The ISO 14229 names of the bits set in a DTC status byte."""
     return [name for i, name in enumerate(STATUS_BITS) if status >> i & 1]
@@ -150,13 +112,12 @@ def _u16(x: float, scale: float = 1.0) -> bytes:
     return struct.pack(">H", max(0, min(0xFFFF, round(x / scale))))
 
 
-REASONS: Final = ("UNKNOWN_ID", "WRONG_DLC", "BAD_CRC", "REPEATED_COUNTER", "SKIPPED_COUNTER", "OUT_OF_RANGE")
 FEEDBACK_KINDS: Final = ("state", "ekf", "sliding")  # DID 0x0301's values (ecu.config.FEEDBACKS)
 
 
 @dataclass(frozen=True)
 class Did:
-    """A data identifier: its name, what it reads from the node, where it can be read."""
+    """A data identifier: its name, what it reads of the ECU, where it can be read."""
 
     name: str
     read: Callable[["UdsServer"], bytes]
@@ -164,10 +125,10 @@ class Did:
 
 
 def _live(srv: UdsServer) -> tuple[float, float, float, int]:
-    out = srv.node.last_out
-    if out is None:
+    v = srv.view
+    if not v.has_output:
         raise Nrc(CONDITIONS_NOT_CORRECT)  # no period computed yet
-    return out.estimate.x1 * srv.node.r_w, out.slip_est, out.slip_target, int(out.mode)
+    return v.speed_mps, v.slip, v.slip_target, v.mode
 
 
 def _live_record(srv: UdsServer) -> bytes:
@@ -176,21 +137,21 @@ def _live_record(srv: UdsServer) -> bytes:
 
 
 def _internals(srv: UdsServer) -> bytes:
-    out = srv.node.last_out
-    if out is None:
+    v = srv.view
+    if not v.has_output:
         raise Nrc(CONDITIONS_NOT_CORRECT)
-    return _i16(out.s, 1e-4) + struct.pack(">f", out.k_gain) + bytes([int(out.saturated)])
+    return _i16(v.sliding_var, 1e-4) + struct.pack(">f", v.gain_k) + bytes([int(v.saturated)])
 
 
 def _counters(srv: UdsServer) -> bytes:
-    n, sup = srv.node, srv.node.supervisor
-    per_reason = b"".join(_u16(n.rejections.get(r, 0)) for r in REASONS)
-    return (struct.pack(">I", n.handled & 0xFFFFFFFF) + _u16(sup.timeouts) + _u16(sup.late_periods)
-            + _u16(sup.error_frames) + _u16(n.rejected_total) + per_reason)  # fmt: skip
+    v = srv.view
+    per_reason = b"".join(_u16(v.rejections[r]) for r in REASONS)
+    return (struct.pack(">I", v.handled & 0xFFFFFFFF) + _u16(v.timeouts) + _u16(v.late_periods)
+            + _u16(v.error_frames) + _u16(v.rejected_total) + per_reason)  # fmt: skip
 
 
 def _schedule(srv: UdsServer) -> bytes:
-    steps = srv.node.cfg.core.p.target.steps
+    steps = srv.cfg.core.p.target.steps
     return bytes([len(steps)]) + b"".join(struct.pack(">I", round(t * 1e3)) + _i16(s, 1e-4) for t, s in steps)
 
 
@@ -219,12 +180,12 @@ DIDS: Final[dict[int, Did]] = {
     0x0110: Did("live record: 0x0100, 0x0101, 0x0102, 0x0103", _live_record),
     0x0120: Did("controller internals: sliding variable s [1e-4, s16], gain k [f32], saturated [u8]",
                 _internals, frozenset({EXTENDED})),  # fmt: skip
-    0x0200: Did("fault flags [u8, EcuStatus.FaultFlags bits]", lambda s: bytes([int(s.node.supervisor.fault_flags)])),
+    0x0200: Did("fault flags [u8, EcuStatus.FaultFlags bits]", lambda s: bytes([s.view.fault_flags])),
     0x0201: Did("fault counters: periods [u32]; timeouts, late periods, error frames, rejected, "
                 "rejected per reason (" + ", ".join(REASONS) + ") [u16 each]", _counters),  # fmt: skip
-    0x0300: Did("control period [us, u16]", lambda s: _u16(s.node.cfg.period_s, 1e-6)),
+    0x0300: Did("control period [us, u16]", lambda s: _u16(s.cfg.period_s, 1e-6)),
     0x0301: Did("controller feedback [u8: 0 state, 1 ekf, 2 sliding]",
-                lambda s: bytes([FEEDBACK_KINDS.index(s.node.cfg.feedback)])),  # fmt: skip
+                lambda s: bytes([FEEDBACK_KINDS.index(s.cfg.feedback)])),  # fmt: skip
     0x0302: Did("slip-target schedule: steps [u8], then per step from [ms, u32] and slip [1e-4, s16]", _schedule),
     0xF186: Did("active diagnostic session [u8]", lambda s: bytes([s.session])),
     0xF195: Did("software version [ASCII, 16]", _version),
@@ -321,14 +282,19 @@ SERVICES: Final[dict[int, Service]] = {
 
 
 class UdsServer:
-    """The ECU's UDS server: ``handle(request, now_s)`` -> the response, or None."""
+    """The ECU's UDS server: ``handle(request, now_s)`` -> the response, or None. ``cfg`` is
+    the ECU's calibration; ``board`` gives the ECU's state at each request."""
 
-    node: EcuNode
+    cfg: EcuConfig
     session: int
+    view: DiagView
 
-    def __init__(self, node: EcuNode) -> None:
-        self.node = node
+    def __init__(self, cfg: EcuConfig, board: Callable[[], DiagView]) -> None:
+        self.cfg = cfg
+        self.board = board
+        self.view = board()
         self.session = DEFAULT
+        self.requests = 0  # requests handled
         self._last_request_s = 0.0
         self._cleared: dict[str, int] = {}  # the fault memory's counts at the last clear
         self._handled_at_clear = 0
@@ -342,6 +308,8 @@ class UdsServer:
         if self.session != DEFAULT and now_s - self._last_request_s > S3_S:
             self.enter_session(DEFAULT)  # no request within S3: back to the default session
         self._last_request_s = now_s
+        self.requests += 1
+        self.view = self.board()  # one snapshot for the whole request
         sid = req[0]
         service = SERVICES.get(sid)
         try:
@@ -368,28 +336,27 @@ class UdsServer:
         if on:
             self._frozen = None
         elif self._frozen is None:
-            self._frozen = {k: (r.count, r.last_s) for k, r in self.node.memory.records.items()}
-            self._frozen_t = self.node.period_time_s
+            self._frozen = dict(self.view.records)
+            self._frozen_t = self.view.period_time_s
 
     def clear(self, fault: str | None) -> None:
         """ClearDiagnosticInformation of one fault kind (or all): counts start again from now."""
-        records = self.node.memory.records
-        for name, rec in records.items():
+        for name, (count, _) in self.view.records.items():
             if fault is None or name == fault:
-                self._cleared[name] = rec.count
+                self._cleared[name] = count
         if self._frozen is not None:
             self._frozen = {k: v for k, v in self._frozen.items() if fault is not None and k != fault}
         if fault is None:
-            self._handled_at_clear = self.node.handled
+            self._handled_at_clear = self.view.handled
 
     def dtc_statuses(self) -> dict[int, int]:
         """The status byte of every DTC, by number (see the module doc)."""
-        node, sup = self.node, self.node.supervisor
+        v = self.view
         if self._frozen is not None:
             records, t = self._frozen, self._frozen_t
         else:
-            records, t = {k: (r.count, r.last_s) for k, r in node.memory.records.items()}, node.period_time_s
-        completed = node.handled > self._handled_at_clear
+            records, t = v.records, v.period_time_s
+        completed = v.handled > self._handled_at_clear
         not_done = 0 if completed else NOT_COMPLETED_SINCE_CLEAR | NOT_COMPLETED_THIS_CYCLE
         out: dict[int, int] = {}
         for d in DTCS:
@@ -397,10 +364,10 @@ class UdsServer:
             st = not_done
             if count > self._cleared.get(d.fault, 0):
                 st |= TEST_FAILED_THIS_CYCLE | PENDING | CONFIRMED | FAILED_SINCE_CLEAR
-                holds = d.flag is not None and sup.fallback and bool(sup.fault_flags & d.flag)
+                holds = d.flag is not None and v.fallback and bool(v.fault_flags & d.flag)
                 if holds:
                     st |= TEST_FAILED | WARNING_INDICATOR
-                elif last_s >= t - 0.5 * node.cfg.period_s:
+                elif last_s >= t - 0.5 * self.cfg.period_s:
                     st |= TEST_FAILED  # reported in the last period
             out[d.number] = st
         return out
@@ -410,8 +377,8 @@ class UdsLink:
     """The server behind can-isotp's transport, sans I/O: ``feed`` received frames,
     ``service`` returns the frames to send."""
 
-    def __init__(self, node: EcuNode) -> None:
-        self.server = UdsServer(node)
+    def __init__(self, server: UdsServer) -> None:
+        self.server = server
         self.rx_id, self.tx_id = dbc.frame_id(dbc.UdsRequest), dbc.frame_id(dbc.UdsResponse)
         self._inbox: deque[isotp.CanMessage] = deque()
         self._outbox: list[CanFrame] = []
@@ -439,8 +406,8 @@ class UdsLink:
     @property
     def busy(self) -> bool:
         """Frames to take in, a request being received or a response being sent. Read by the
-        shell at every wake-up, so it is a flag that ``feed`` sets and ``service`` updates,
-        not four calls into can-isotp (about 60 us inside the TCG guest)."""
+        diagnostic task at every wake-up, so it is a flag that ``feed`` sets and ``service``
+        updates, not four calls into can-isotp (about 60 us inside the TCG guest)."""
         return self._active
 
     def service(self, now_s: float) -> list[CanFrame]:

@@ -1,6 +1,9 @@
 """UDS on the ECU (``ecu.uds``): the server's tables and every negative response, fed
-requests directly; and over python-can's virtual bus with udsoncan's client (``abs-bench
-uds``'s connection), while the ECU and the plant run with a 20-period WheelSpeed drop."""
+requests directly; over python-can's virtual bus with udsoncan's client (``abs-bench
+uds``'s connection), while the ECU and the plant run with a 20-period WheelSpeed drop, the
+UDS server in its diagnostic task (``ecu.diag_task``, here a thread) reading the board the
+ECU's shell publishes (``ecu.diag_board``); and ``abs-ecu`` on the hub, its diagnostic
+task a process under SCHED_IDLE that does not outlive it."""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ import struct
 import threading
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import can
@@ -20,6 +23,8 @@ import dbc
 from ecu import uds
 from ecu.bus_node import EcuNode
 from ecu.config import ecu_config
+from ecu.diag_board import DiagBoard, DiagView
+from ecu.diag_task import DIAG_IDS, DiagTask
 from ecu.shell import EcuShell
 from plant_emulator.bus_node import PlantNode
 from plant_emulator.config import plant_config
@@ -48,8 +53,15 @@ def ecu() -> Ecu:
     return e
 
 
+def server(e: Ecu) -> uds.UdsServer:
+    """The UDS server of a hand-fed ECU, reading the node's state at each request."""
+    if not hasattr(e, "uds"):
+        e.uds = uds.UdsServer(e.node.cfg, lambda: DiagView.of(e.node))
+    return e.uds
+
+
 def ask(e: Ecu, req: bytes, now_s: float = 0.0) -> bytes | None:
-    return e.node.uds.server.handle(req, now_s)
+    return server(e).handle(req, now_s)
 
 
 # --- the server alone ---------------------------------------------------------------------
@@ -114,7 +126,7 @@ def test_positive_responses_and_suppression(ecu: Ecu) -> None:
     assert two == b"\x62\x01\x03" + bytes([int(out.mode)]) + b"\xf1\x86\x01"
     assert ask(ecu, b"\x3e\x00") == b"\x7e\x00"
     assert ask(ecu, b"\x3e\x80") is None  # suppressPosRspMsgIndicationBit
-    assert ask(ecu, b"\x10\x83") is None and ecu.node.uds.server.session == uds.EXTENDED
+    assert ask(ecu, b"\x10\x83") is None and server(ecu).session == uds.EXTENDED
     assert ask(ecu, b"\x22\xf1\x95")[3:].decode().startswith("abs-bench")
     assert ask(ecu, b"") is None
 
@@ -178,15 +190,33 @@ def test_control_dtc_setting_off_freezes_the_statuses(ecu: Ecu) -> None:
 
 
 @contextmanager
-def ecu_on_bus(scenario: str = "paper-fig5") -> Iterator[tuple[str, EcuNode, can.BusABC]]:
-    """An ECU shell on a fresh virtual channel in a thread, and a bus to feed it."""
-    ch = f"uds-{next(_channels)}"
-    ecu_bus, feed = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
-    node = EcuNode(ecu_config(load(scenario)))
-    th = threading.Thread(target=EcuShell(node, ecu_bus).run, daemon=True)
+def diag_task(node: EcuNode, board: DiagBoard, channel: str) -> Iterator[DiagTask]:
+    """The ECU's diagnostic task on a virtual channel, in a thread (``abs-ecu`` forks it)."""
+    task = DiagTask(node.cfg, board, "virtual", channel)
+    stop = threading.Event()
+    th = threading.Thread(target=task.run, args=(stop.is_set,), daemon=True)
     th.start()
     try:
-        yield ch, node, feed
+        yield task
+    finally:
+        stop.set()
+        th.join(5)
+        task.close()
+
+
+@contextmanager
+def ecu_on_bus(scenario: str = "paper-fig5") -> Iterator[tuple[str, EcuNode, can.BusABC, DiagTask]]:
+    """An ECU shell on a fresh virtual channel in a thread, its diagnostic task beside it,
+    and a bus to feed it. The shell's connection refuses the diagnostic frames, as in ``abs-ecu``."""
+    ch = f"uds-{next(_channels)}"
+    ecu_bus, feed = dbc.open_bus("virtual", ch, refuse=DIAG_IDS), can.Bus(interface="virtual", channel=ch)
+    node = EcuNode(ecu_config(load(scenario)))
+    board = DiagBoard()
+    th = threading.Thread(target=EcuShell(node, ecu_bus, board).run, daemon=True)
+    th.start()
+    try:
+        with diag_task(node, board, ch) as task:
+            yield ch, node, feed, task
     finally:
         node.stop_requested = True
         th.join(5)
@@ -195,7 +225,7 @@ def ecu_on_bus(scenario: str = "paper-fig5") -> Iterator[tuple[str, EcuNode, can
 
 
 def test_udsoncan_client_multi_frame_responses_and_requests_and_nrcs() -> None:
-    with ecu_on_bus() as (ch, node, feed):
+    with ecu_on_bus() as (ch, node, feed, task):
         for k in range(3):  # one period at a time: frames queued together get only the newest answered
             feed.send(dbc.message_of(ref_frame(k)))
             feed.send(dbc.message_of(ws_frame(k)))
@@ -220,11 +250,11 @@ def test_udsoncan_client_multi_frame_responses_and_requests_and_nrcs() -> None:
             assert "gain_k" in client.read_data_by_identifier(0x0120).service_data.values[0x0120]
             client.tester_present()
             client.change_session(uds.DEFAULT)
-        assert node.uds.errors == 0
+        assert task.errors == 0 and task.requests >= 9
 
 
 def test_the_cli_prints_dtcs_and_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:
-    with ecu_on_bus() as (ch, node, feed):
+    with ecu_on_bus() as (ch, node, feed, task):
         for k in (0, 1, 30, 31):
             feed.send(dbc.message_of(ref_frame(k)))
             feed.send(dbc.message_of(ws_frame(k)))
@@ -252,16 +282,19 @@ def test_a_tester_reads_clears_and_rereads_dtcs_while_the_ecu_runs_a_stop_with_a
     run = read_run(doc)
     drop = parse_fault("drop@100ms+20ms", run.period_s)
     ch = f"uds-{next(_channels)}"
-    buses = [can.Bus(interface="virtual", channel=ch) for _ in range(3)]
+    buses = [dbc.open_bus("virtual", ch, refuse=DIAG_IDS), *(can.Bus(interface="virtual", channel=ch) for _ in range(2))]
     ecu = EcuNode(ecu_config(doc))
+    board = DiagBoard()
     plant = PlantNode(plant_config(doc), end_time_s=run.end_time_s, stop_speed_mps=run.stop_speed_mps, lockstep=True,
                       faults=(drop,))  # fmt: skip
     pshell = PlantShell(plant, buses[1], cmd_timeout_s=1.0)
-    threads = [threading.Thread(target=EcuShell(ecu, buses[0]).run, daemon=True),
+    threads = [threading.Thread(target=EcuShell(ecu, buses[0], board).run, daemon=True),
                threading.Thread(target=lambda: pshell.wait_start(10) and pshell.run(False), daemon=True)]  # fmt: skip
     for th in threads:
         th.start()
+    stack = ExitStack()
     try:
+        stack.enter_context(diag_task(ecu, board, ch))
         time.sleep(0.05)
         buses[2].send(dbc.message_of(dbc.CanFrame(*dbc.get_codec().encode(
             dbc.BenchControl(dbc.BenchCommand.START, dbc.BenchMode.LOCKSTEP, 1, 0)))))  # fmt: skip
@@ -290,5 +323,119 @@ def test_a_tester_reads_clears_and_rereads_dtcs_while_the_ecu_runs_a_stop_with_a
         plant.stop_requested = ecu.stop_requested = True
         for th in threads:
             th.join(10)
+        stack.close()
         for b in buses:
             b.shutdown()
+
+
+# --- the diagnostic task apart from the control loop --------------------------------------
+
+
+def test_the_board_carries_the_nodes_state_to_the_server(ecu: Ecu) -> None:
+    board = DiagBoard()
+    assert not board.read().published and not board.read().has_output
+    for k in range(25, 28):  # the drop: fault records, fallback
+        ecu.period(k)
+    board.publish_node(ecu.node)
+    seen, direct = board.read(), DiagView.of(ecu.node)
+    assert seen.published and seen.values == direct.values
+    assert seen.records["WHEEL_SPEED_TIMEOUT"][0] == 1 and seen.fallback
+    assert seen.handled == ecu.node.handled and seen.slip == ecu.node.last_out.slip_est
+
+
+def test_a_reader_in_another_process_never_sees_a_half_written_snapshot() -> None:
+    """A forked writer publishes snapshots whose every value is its sequence number; the
+    reader (this process, on the other CPU) must only ever see whole ones."""
+    import multiprocessing
+
+    from ecu import diag_board
+
+    board = DiagBoard()
+    n = len(diag_board.FIELDS) + len(uds.REASONS) + 2 * len(uds.DTC_FAULTS)
+    ctx = multiprocessing.get_context("fork")
+    go = ctx.Event()
+
+    def write() -> None:
+        go.wait(5)
+        for k in range(1, 50_001):
+            board.publish([float(k)] * n)  # 50 times the ECU's rate at 1 ms, and more
+            t = time.perf_counter() + 20e-6
+            while time.perf_counter() < t:
+                pass
+
+    writer = ctx.Process(target=write, daemon=True)
+    writer.start()
+    go.set()
+    seen = set()
+    deadline = time.monotonic() + 10
+    try:
+        while writer.is_alive() and time.monotonic() < deadline:
+            body = board.read()
+            values = {body.speed_mps, body.slip, float(body.handled), body.period_time_s,
+                      *(float(c) for c, _ in body.records.values())}  # fmt: skip
+            assert len(values) == 1, f"a torn snapshot: {body.values}"
+            seen |= values
+    finally:
+        writer.join(10)
+    assert len(seen) > 10  # the reads overlapped many writes
+
+
+def test_a_connection_refusing_the_diagnostic_ids_gets_every_other_frame() -> None:
+    ch = f"uds-{next(_channels)}"
+    with dbc.open_bus("virtual", ch, refuse=DIAG_IDS) as ecu_bus, can.Bus(interface="virtual", channel=ch) as tx:
+        for i in range(0x800):
+            tx.send(can.Message(arbitration_id=i, data=b"\x00", is_extended_id=False))
+        tx.send(can.Message(arbitration_id=0x7E0, data=b"\x00", is_extended_id=True))  # an extended 0x7E0 is another ID
+        got = []
+        while (m := ecu_bus.recv(0.05)) is not None:  # recv(0) returns None after a refused frame
+            got.append((m.arbitration_id, m.is_extended_id))
+    assert got == [(i, False) for i in range(0x800) if i not in DIAG_IDS] + [(0x7E0, True)]
+    assert len(dbc.bus.passing_all_but(DIAG_IDS)) <= 2 * 11 + 1
+
+
+def test_the_kernel_filter_takes_only_identifiers_one_mask_covers() -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s, pytest.raises(ValueError, match="one identifier"):
+        dbc.bus.refuse_on_socket(s, (0x7E0, 0x7E9))  # they differ in two bits: a mask would cover four
+
+
+def test_abs_ecu_serves_uds_from_a_sched_idle_task_that_does_not_outlive_it(tmp_path: Path) -> None:
+    """``abs-ecu`` on the hub: its diagnostic task is a child process under SCHED_IDLE that
+    answers a tester; killed with SIGKILL (no clean-up at all), the ECU leaves no task behind."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from tools.rig.transport import Hub
+
+    with Hub(tmp_path / "hub.txt") as hub:
+        out = tmp_path / "ecu.txt"
+        with open(out, "w") as fh:
+            proc = subprocess.Popen([sys.executable, "-m", "ecu.node", "--scenario", "paper-fig5", "--no-auth",
+                                     "--interface", "remote", "--channel", hub.channel],
+                                    stdout=fh, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+        try:
+            deadline = time.monotonic() + 60
+            while "ready on" not in out.read_text() and time.monotonic() < deadline:
+                assert proc.poll() is None, out.read_text()
+                time.sleep(0.05)
+            assert "diagnostics: can-isotp user-space stack" in out.read_text() and "SCHED_IDLE" in out.read_text()
+            children = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+            assert len(children) == 1 and os.sched_getscheduler(children[0]) == os.SCHED_IDLE
+            with connect("remote", hub.channel) as client:
+                assert client.read_data_by_identifier(0xF195).service_data.values[0xF195].startswith("abs-bench")
+                with pytest.raises(udsoncan.exceptions.NegativeResponseException):
+                    client.read_data_by_identifier(0x0101)  # conditionsNotCorrect: no period computed yet
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+            deadline = time.monotonic() + 5
+            while Path(f"/proc/{children[0]}").exists() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            state = Path(f"/proc/{children[0]}/stat").read_text().split()[2] if Path(f"/proc/{children[0]}").exists() else "gone"
+            assert state in ("gone", "Z"), f"the diagnostic task outlived its ECU ({state})"
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()

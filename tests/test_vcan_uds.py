@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pytest
 
+from dbc import kernel_isotp
 from ecu import uds
 from tests.helpers import edited
-from tools.cli.uds import connect, kernel_isotp
+from tools.cli.uds import connect
 
 pytestmark = pytest.mark.vcan
 

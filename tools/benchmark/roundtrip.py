@@ -5,7 +5,10 @@ The driver (this process, on its own bus connection) sends one period's frames,
 counters ``k & 0xF``, values from an offline run of the scenario), waits until it has
 received the answer with seq k (or ``answer_timeout_s``), pauses ``pause_s`` (1 ms), and
 sends period k + 1. Closed loop, so frames never queue up behind a slow peer, and every
-peer gets the same traffic whatever its speed.
+peer gets the same traffic whatever its speed. Its connection receives only the answers
+(a receive filter on BrakeCmd's identifier: in the kernel on socketcan, in the hub's
+process on the hub), so other traffic on the bus, such as a UDS tester's in the ``uds``
+stage, does not wake it and take CPU time from the peer it measures.
 
 The reaction time is measured by a separate sniffing connection (``sniffer``: candump
 itself on socketcan, python-can's ``Capture`` on the hub; a candump .log either way): the
@@ -227,7 +230,7 @@ def measure_peer(peer: str, what: str, argv: list[str], transport: Transport,
         if other is not None:
             other.start().wait_ready(ready_timeout_s)
         capture = open_sniffer(path, transport)
-        bus = can.Bus(**transport.bus_kwargs())
+        bus = can.Bus(**transport.bus_kwargs(), can_filters=[{"can_id": ANSWER_ID, "can_mask": 0x7FF, "extended": False}])
         stats = drive(bus, periods, start=start)
         time.sleep(SETTLE_S)
     finally:

@@ -11,11 +11,12 @@ phase's edge are left out. Both classes come from the same ECU process, driver, 
 stretch of time, interleaved a quarter second at a time, so a load that drifts over the run
 or differs between process starts (inside the TCG guest by up to 2x between boots) moves
 both alike; two separate runs, one idle and one polled, measured mostly that. The tester
-runs at nice 19: a workshop tester is another computer, and on a shared 2-core machine its
-own CPU time would otherwise be taken from the ECU's process, which is not what this
-measures. The target: the ECU's reaction p99 in the polled phases within 10 % of the p99 in
-the idle ones (``ecu.shell`` services diagnostics only after an answer). The tester's own
-figures (reads, failures, request-to-response times) come back in its last output line.
+runs under SCHED_IDLE (else nice 19): a workshop tester is another computer, and on a
+shared 2-core machine its own CPU time would otherwise be taken from the ECU's process,
+which is not what this measures. The target: the ECU's reaction p99 in the polled phases
+within 10 % of the p99 in the idle ones (``abs-ecu`` serves UDS in its diagnostic task,
+``ecu.diag_task``, a process its control loop preempts). The tester's own figures (reads,
+failures, request-to-response times) come back in its last output line.
 """
 
 from __future__ import annotations
@@ -132,7 +133,10 @@ def main(argv: list[str] | None = None) -> int:
         stop = True
 
     signal.signal(signal.SIGTERM, on_term)
-    os.nice(19)
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # another computer (see the module doc)
+    except (AttributeError, OSError):
+        os.nice(19)
     reads, negative, failures, first_failure, latency_ms = 0, 0, 0, "", []
     with connect(args.interface, args.channel) as client:  # the kernel's ISO-TP where it has one
         print(f"uds tester: ready on {args.interface} {args.channel}", flush=True)

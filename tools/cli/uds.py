@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import socket
 import struct
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -28,6 +27,7 @@ from udsoncan.client import Client
 from udsoncan.connections import BaseConnection, IsoTPSocketConnection, PythonIsoTpConnection
 
 import dbc
+from dbc import kernel_isotp
 from ecu import uds as server
 from tools.errors import BenchError
 from tools.rig.transport import choose
@@ -111,18 +111,6 @@ def client_config() -> dict[str, Any]:
     cfg = dict(udsoncan.configs.default_client_config)
     cfg["data_identifiers"] = dict(DID_CODECS)
     return cfg
-
-
-def kernel_isotp() -> bool:
-    """Whether this kernel has ISO-TP sockets (the ``can-isotp`` module, Linux >= 5.10)."""
-    proto = getattr(socket, "CAN_ISOTP", None)
-    if proto is None:
-        return False
-    try:
-        socket.socket(socket.AF_CAN, socket.SOCK_DGRAM, proto).close()
-        return True
-    except OSError:
-        return False
 
 
 def _address() -> isotp.Address:
