@@ -44,16 +44,17 @@ from scenarios.overrides import load_with
 from tests.test_vcan import CHANNEL, Node, cleanup, command
 from tools.analysis.capture_log import Capture, pair_answers, read_capture
 from tools.analysis.join import join
-from tools.analysis.summary import summarise
+from tools.analysis.summary import SETTLE_TOLERANCE, TRACKING_MIN_SPEED_MPS, summarise
 from tools.benchmark.sniffer import open_sniffer
 from tools.rig.transport import Transport
 
 pytestmark = pytest.mark.vcan
 
 SCENARIO = "dry"
-SLIP_TOL = 0.005  # true slip vs target, rms once settled (summary.json's slip_error_rms)
+SLIP_TOL = 0.005  # true slip vs target, rms once settled and held (RealtimeRun.slip_once_held)
 START_S = 0.2  # the 10 ms run is judged after this (the nodes' first periods carry one-off costs)
 BEHIND_MAX = 0.5  # the plant a whole period behind its clock in more periods than this: the machine cannot run it
+HOLD_PERIODS = 10  # settled: within SETTLE_TOLERANCE of the target for this many periods in a row
 LATE_SLACK_US = 200.0  # the capture's and the ECU's clocks read a frame's times a few us apart
 SHM = Path("/dev/shm")
 
@@ -74,6 +75,27 @@ class RealtimeRun:
     ecu_meta: dict[str, Any]
     capture: Capture
     summary: dict[str, Any]
+    cols: dict[str, np.ndarray]  # the joined trace the summary was made from
+
+    def slip_once_held(self) -> dict[str, Any]:
+        """True slip against target once it has stayed within ``SETTLE_TOLERANCE`` for
+        ``HOLD_PERIODS`` in a row (the usual settling time), down to the summary's tracking
+        speed: the settled time [s], the error's rms and max. summary.json settles at the
+        first sample within the band, which in the guest can be one sample of the start's
+        transient (the nodes' first periods are slow; the ECU starts in fallback, releases
+        a locked wheel and swings through the band): that would judge the 10 ms
+        controller's approach (about 0.9 s from there) as tracking error."""
+        c = self.cols
+        t, v = c["t_s"], c["v_mps"]
+        err = np.abs(c["slip"] - c["slip_target"])
+        inside = np.nan_to_num(err, nan=np.inf) <= SETTLE_TOLERANCE
+        runs = np.convolve(inside.astype(int), np.ones(HOLD_PERIODS, dtype=int), mode="valid") == HOLD_PERIODS
+        if not runs.any():
+            return {"settled_s": None, "rms": None, "max": None}
+        i = int(np.argmax(runs))
+        keep = (np.arange(len(t)) >= i) & (v >= TRACKING_MIN_SPEED_MPS) & np.isfinite(err)
+        e = err[keep]
+        return {"settled_s": float(t[i]), "rms": float(np.sqrt(np.mean(e * e))), "max": float(e.max())}
 
     def figures(self) -> dict[str, Any]:
         """The run's numbers, as the README quotes them."""
@@ -83,7 +105,7 @@ class RealtimeRun:
                 "settling_time_s": s["settling_time_s"], "plant": {k: p[k] for k in
                 ("periods", "lost", "late", "stale", "late_periods", "fallback_periods", "fault_flags")},
                 "ecu": {k: e[k] for k in ("handled", "late_periods", "stale_dropped", "timeouts", "rejections")},
-                "capture": self.timing()}  # fmt: skip
+                "capture": self.timing(), "slip_once_held": self.slip_once_held()}  # fmt: skip
 
     def timing(self) -> dict[str, Any]:
         """From the capture: WheelSpeed's mean period and the ECU's reaction percentiles [ms]."""
@@ -133,7 +155,7 @@ def run_realtime(out: Path, period: str, end_time: str | None = None,
                         T_max=min(ctrl.T_max, pcfg.actuator.T_max), stopped=bool(plant_meta["stopped"]),
                         drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v)  # fmt: skip
     return RealtimeRun(out, read_run(doc).period_s, ecu_status, plant_status, ecu.text(), plant.text(), plant_rec,
-                       plant_meta, ecu_rec, ecu_meta, read_capture(out / "capture.log"), summary)  # fmt: skip
+                       plant_meta, ecu_rec, ecu_meta, read_capture(out / "capture.log"), summary, cols)  # fmt: skip
 
 
 def _ffill(x: np.ndarray) -> np.ndarray:
@@ -206,7 +228,8 @@ def test_at_10_ms_the_stop_completes_with_the_slip_on_target(run_10_ms: Realtime
     _machine_holds_the_plant(run)
     s = run.summary
     assert run.plant_meta["stopped"] and s["v_end_mps"] < 0.6, s
-    assert s["settling_time_s"] is not None and s["slip_error_rms"] <= SLIP_TOL, s
+    held = run.slip_once_held()
+    assert held["settled_s"] is not None and held["rms"] <= SLIP_TOL, (held, s)
 
 
 @pytest.mark.xfail(strict=False, reason="not held yet: in the TCG guest the plant's last 0.3 s (below 4 m/s, up to 317 "
