@@ -29,14 +29,15 @@ def open_bus(interface: str | None = None, channel: str | None = None, *, refuse
     kernel filter on the socket (``refuse_on_socket``; python-can's own filters stay unset,
     so ``dbc.FrameIO`` keeps the raw socket); elsewhere python-can receive filters passing
     everything else (``passing_all_but``), which the remote hub applies in its own process."""
-    if interface == "socketcan":
-        kwargs.setdefault("fd", True)
-    elif refuse:
-        kwargs["can_filters"] = passing_all_but(refuse)
     args: dict[str, object] = {k: v for k, v in (("interface", interface), ("channel", channel)) if v}
     try:
+        kind = interface or can.util.load_config(config=dict(args)).get("interface")  # python-can's config decides
+        if kind == "socketcan":
+            kwargs.setdefault("fd", True)
+        elif refuse:
+            kwargs["can_filters"] = passing_all_but(refuse)
         bus = can.Bus(**args, **kwargs)  # type: ignore[arg-type]  # python-can's own keywords, checked there
-        if refuse and interface == "socketcan":
+        if refuse and kind == "socketcan":
             refuse_on_socket(bus.socket, refuse)  # type: ignore[attr-defined]  # SocketcanBus's socket
         return bus
     except Exception as exc:  # python-can raises OSError, CanError, ValueError, ImportError... here
@@ -58,6 +59,11 @@ def settle_heap() -> None:
     loop in which no frame is read or sent. Collections stay on, for what the loop makes."""
     gc.collect()
     gc.freeze()
+
+
+def passing_only(can_id: int) -> list[dict[str, int | bool]]:
+    """python-can receive filters (``can_filters``) that pass the one standard identifier."""
+    return [{"can_id": can_id, "can_mask": (1 << SFF_BITS) - 1, "extended": False}]
 
 
 def passing_all_but(refused: tuple[int, ...]) -> list[dict[str, int | bool]]:
@@ -88,8 +94,7 @@ def refuse_on_socket(sock: socket.socket, refused: tuple[int, ...]) -> None:
     common = (1 << SFF_BITS) - 1
     for i in refused:
         common &= ~(i ^ refused[0])
-    covered = [i for i in range(1 << SFF_BITS) if i & common == refused[0] & common]
-    if sorted(covered) != sorted(set(refused)):
+    if len(set(refused)) != 1 << (SFF_BITS - bin(common).count("1")):  # the mask covers more than them
         raise ValueError(f"{[hex(i) for i in refused]}: not one identifier and mask")
     sock.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER,
                     struct.pack("=II", (refused[0] & common) | CAN_INV_FILTER, common | CAN_EFF_FLAG))  # fmt: skip

@@ -50,7 +50,7 @@ class DiagTask:
 
     def __init__(self, cfg: EcuConfig, board: DiagBoard, interface: str | None, channel: str | None) -> None:
         self.server = UdsServer(cfg, board.read)
-        self.errors = 0  # broken transfers (timeouts, unexpected frames); the tester retries
+        self._kernel_errors = 0
         self.sock: isotp.socket | None = None
         self.bus: can.BusABC | None = None
         self.link: UdsLink | None = None
@@ -66,14 +66,18 @@ class DiagTask:
             self.sock = sock
             self.transport = f"kernel ISO-TP on {channel}"
         else:
-            self.bus = dbc.open_bus(interface, channel,
-                                    can_filters=[{"can_id": REQUEST_ID, "can_mask": 0x7FF, "extended": False}])  # fmt: skip
+            self.bus = dbc.open_bus(interface, channel, can_filters=dbc.bus.passing_only(REQUEST_ID))
             self.link = UdsLink(self.server)
             self.transport = f"can-isotp user-space stack on {self.bus.channel_info}"
 
     @property
     def requests(self) -> int:
         return self.server.requests
+
+    @property
+    def errors(self) -> int:
+        """Broken transfers (timeouts, unexpected frames); the tester retries."""
+        return self.link.errors if self.link is not None else self._kernel_errors
 
     def run(self, stop: Callable[[], bool]) -> None:
         if self.sock is not None:
@@ -94,7 +98,7 @@ class DiagTask:
                 if resp is not None:
                     sock.send(resp)
             except OSError:  # a broken transfer (the kernel's N_Bs, N_Cr timeouts)
-                self.errors += 1
+                self._kernel_errors += 1
 
     def _run_user_space(self, bus: can.BusABC, link: UdsLink, stop: Callable[[], bool]) -> None:
         while not stop():
@@ -105,13 +109,23 @@ class DiagTask:
             if link.busy:
                 for f in link.service(time.monotonic()):
                     bus.send(dbc.message_of(f))
-        self.errors = link.errors
 
     def close(self) -> None:
         if self.sock is not None:
             self.sock.close()
         if self.bus is not None:
             self.bus.shutdown()
+
+
+def lowest_priority() -> str:
+    """Put this process under SCHED_IDLE (it runs only when no normal task wants a CPU), else
+    at nice 19 where that is not allowed; the policy's name."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        return "SCHED_IDLE"
+    except (AttributeError, OSError):  # not Linux, or not allowed
+        os.nice(19)
+        return "nice 19"
 
 
 def _serve(cfg: EcuConfig, board: DiagBoard, interface: str | None, channel: str | None, conn: Any) -> None:
@@ -125,12 +139,7 @@ def _serve(cfg: EcuConfig, board: DiagBoard, interface: str | None, channel: str
 
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the ECU, which stops this task
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        policy = "SCHED_IDLE"
-    except (AttributeError, OSError):  # not Linux, or not allowed: the lowest nice level instead
-        os.nice(19)
-        policy = "nice 19"
+    policy = lowest_priority()
     try:
         task = DiagTask(cfg, board, interface, channel)
     except dbc.BusOpenError as exc:

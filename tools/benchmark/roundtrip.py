@@ -230,7 +230,7 @@ def measure_peer(peer: str, what: str, argv: list[str], transport: Transport,
         if other is not None:
             other.start().wait_ready(ready_timeout_s)
         capture = open_sniffer(path, transport)
-        bus = can.Bus(**transport.bus_kwargs(), can_filters=[{"can_id": ANSWER_ID, "can_mask": 0x7FF, "extended": False}])
+        bus = can.Bus(**transport.bus_kwargs(), can_filters=dbc.bus.passing_only(ANSWER_ID))
         stats = drive(bus, periods, start=start)
         time.sleep(SETTLE_S)
     finally:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import sys
 import time
@@ -124,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     import udsoncan  # only in the tester's process
 
+    from ecu.diag_task import lowest_priority
     from tools.cli.uds import connect
 
     stop = False
@@ -133,10 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         stop = True
 
     signal.signal(signal.SIGTERM, on_term)
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # another computer (see the module doc)
-    except (AttributeError, OSError):
-        os.nice(19)
+    lowest_priority()  # another computer (see the module doc)
     reads, negative, failures, first_failure, latency_ms = 0, 0, 0, "", []
     with connect(args.interface, args.channel) as client:  # the kernel's ISO-TP where it has one
         print(f"uds tester: ready on {args.interface} {args.channel}", flush=True)

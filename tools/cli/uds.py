@@ -132,8 +132,8 @@ def connect(interface: str | None, channel: str | None, *, user_space: bool = Fa
     else:
         try:
             # only the ECU's responses: the tester has no use for the 3000 control frames a second
-            bus = dbc.open_bus(t.interface, t.channel, can_filters=[{"can_id": dbc.frame_id(dbc.UdsResponse),
-                                                                     "can_mask": 0x7FF, "extended": False}])
+            bus = dbc.open_bus(t.interface, t.channel,
+                               can_filters=dbc.bus.passing_only(dbc.frame_id(dbc.UdsResponse)))  # fmt: skip
         except dbc.BusOpenError as exc:
             raise BenchError(str(exc)) from None
         stack = isotp.CanStack(bus, address=_address(), params={"tx_padding": server.PADDING, "blocking_send": False})
