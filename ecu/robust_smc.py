@@ -67,6 +67,20 @@ from leaving the brake off:
   the table's target (a brake slower than believed also makes the slip swing). The target
   stays within [``search_min``, ``search_max``], is kept across probes, and the search
   pauses below ``search_min_speed_radps`` (docs/MODEL.md, section 2.9).
+* **a fit of the paper's curve through the search's points** (``search_fit``): each step's
+  (slip, adhesion), unless the slip could not be held, joins a least-squares fit of mu =
+  2 mu_p lambda_p lambda / (lambda_p^2 + lambda^2), a straight line in lambda^2 for
+  lambda / mu (``fit_add``), the older points weighted down by ``search_fit_forget`` per
+  step. Once its points determine lambda_p the target stays below ``search_fit_cap``
+  lambda_p and goes straight up to ``search_fit_up`` lambda_p from below: the curve's
+  peak from points on its stable side, without a step past it, where on a curve that
+  peaks at a small slip (0.06) the wheel runs away faster than the loop's delay lets the
+  law catch it. On Burckhardt's curves, whose shape it is not, the fit puts the peak low
+  (0.14 for dry's 0.17, from points below it), so the cap costs them little. The target
+  may then lie below the table's least one, ``min_target``, down to ``search_min``, but not
+  below the confirmation speed (``confirm_speed_radps``), where the speed estimate's error
+  in slip grows with the sensor's noise and a target nearer zero would read a rolling
+  wheel as on target.
 """
 
 from __future__ import annotations
@@ -128,7 +142,12 @@ class RobustSmcParams:
     [-] and search_df_abs the least change of adhesion [-] that move the target;
     search_min, search_max its bounds [-]; search_min_speed_radps the search pauses below
     [rad/s]; search_osc_tau_s, search_osc the slip error's mean [s], [-] beyond which it
-    steps down, not below search_osc_floor of the table's target [-]."""
+    steps down, not below search_osc_floor of the table's target [-]. The fit (``search_fit``;
+    module doc): search_fit_forget the weight of the older points per step [-] (0.7:
+    about three points count, the least that determine the curve); search_fit_up,
+    search_fit_cap the target's range as fractions of the fit's lambda_p [-] (0.85-0.95:
+    98.7-99.9 % of the paper curve's peak, with a margin on the stable side);
+    search_fit_spread the least spread of the points' slips that determines it [-]."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -168,7 +187,7 @@ class RobustSmcParams:
     search_thr_rel: float = 0.5
     search_df_abs: float = 0.004
     search_max: float = 0.35
-    search_min: float = 0.08
+    search_min: float = 0.045  # below min_target: the paper's curve can peak at 0.06 (the fit finds it there)
     search_min_speed_radps: float = 15.0
     search_osc_tau_s: float = 0.2
     search_osc_floor: float = 0.7
@@ -176,6 +195,49 @@ class RobustSmcParams:
     search_steady: float = 0.01
     search_gain: float = 0.025
     search_delta_max: float = 0.1
+    search_fit: bool = True
+    search_fit_forget: float = 0.7
+    search_fit_up: float = 0.85
+    search_fit_cap: float = 0.95
+    search_fit_spread: float = 0.005
+
+
+# The peak search's fit of the paper's curve through its points (``fit_add``): the five
+# weighted sums (count, x, y, x^2, x y) of x = lambda^2, y = lambda / mu, and the last peak
+# slip they determined (0: none yet).
+Fit = tuple[float, float, float, float, float, float]
+NO_FIT: Fit = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def fit_add(fit: Fit, lam: float, mu: float, forget: float, spread: float) -> Fit:
+    """The fit with one more point (|slip| lam, adhesion mu), the older ones weighted down
+    by ``forget`` each. The paper's curve mu = 2 mu_p lambda_p lambda / (lambda_p^2 +
+    lambda^2) reads lambda / mu = a + b lambda^2 with a = lambda_p / (2 mu_p) and b = 1 /
+    (2 mu_p lambda_p): a straight line in lambda^2, fitted by least squares (written out:
+    five running sums, no array on the step path), whose peak slip is sqrt(a / b). The
+    last peak is kept while the points do not determine a new one (``fit_line``)."""
+    x, y = lam * lam, lam / mu
+    g = forget
+    new = (g * fit[0] + 1.0, g * fit[1] + x, g * fit[2] + y, g * fit[3] + x * x, g * fit[4] + x * y, fit[5])
+    a, b = fit_line(new, spread)
+    return new if a <= 0.0 else new[:5] + (math.sqrt(a / b),)
+
+
+def fit_line(fit: Fit, spread: float) -> tuple[float, float]:
+    """(a, b) of the fit's line, (0, 0) while its points do not determine it: fewer than
+    about three, slips closer together than ``spread``, or a line that is no such curve."""
+    n, sx, sy, sxx, sxy, _ = fit
+    if n < 2.5:
+        return 0.0, 0.0
+    mx = sx / n
+    var = sxx / n - mx * mx
+    if var < 4.0 * spread * spread * mx:  # std of lambda^2 below 2 lambda spread
+        return 0.0, 0.0
+    b = (sxy / n - mx * sy / n) / var
+    a = sy / n - b * mx
+    if a <= 0.0 or b <= 0.0:
+        return 0.0, 0.0
+    return a, b
 
 
 class RobustSmcState:
@@ -191,10 +253,11 @@ class RobustSmcState:
     step's second half (f_a 0: none yet), d_s the last move (after a restart the
     exploration planned), a_s the slip error's running
     mean, x1_m the speed estimate at the step's middle [rad/s], l_sum the sum of |slip|
-    since then."""
+    since then; fit the fit of the paper's curve through the steps' points (``Fit``), kept
+    across probes."""
 
     __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor",
-                 "s_floor", "mu_c", "lam_s", "n_s", "f_a", "l_a", "d_s", "a_s", "x1_m", "l_sum")  # fmt: skip
+                 "s_floor", "mu_c", "lam_s", "n_s", "f_a", "l_a", "d_s", "a_s", "x1_m", "l_sum", "fit")  # fmt: skip
 
     z: float
     n_rel: int
@@ -216,12 +279,13 @@ class RobustSmcState:
     a_s: float
     x1_m: float
     l_sum: float
+    fit: Fit
 
     def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
                  x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0,
                  n_floor: int = 0, s_floor: float = 0.0, mu_c: float = 0.0, lam_s: float = 0.0, n_s: int = 0,
                  f_a: float = 0.0, l_a: float = 0.0, d_s: float = 0.0, a_s: float = 0.0, x1_m: float = 0.0,
-                 l_sum: float = 0.0) -> None:  # fmt: skip
+                 l_sum: float = 0.0, fit: Fit = NO_FIT) -> None:  # fmt: skip
         self.z = z
         self.n_rel = n_rel
         self.n_ok = n_ok
@@ -242,13 +306,14 @@ class RobustSmcState:
         self.a_s = a_s
         self.x1_m = x1_m
         self.l_sum = l_sum
+        self.fit = fit
 
     def searched(self, lam_s: float, n_s: int, f_a: float, l_a: float, d_s: float, a_s: float, x1_m: float,
-                 l_sum: float) -> RobustSmcState:  # fmt: skip
+                 l_sum: float, fit: Fit) -> RobustSmcState:  # fmt: skip
         """This state with the peak search's fields replaced."""
         return RobustSmcState(self.z, self.n_rel, self.n_ok, self.mu_ref, self.x2_f, self.x2_top, self.n_flat,
                               self.confirmed, self.mu_f, self.n_floor, self.s_floor, self.mu_c, lam_s, n_s, f_a,
-                              l_a, d_s, a_s, x1_m, l_sum)  # fmt: skip
+                              l_a, d_s, a_s, x1_m, l_sum, fit)  # fmt: skip
 
 
 class RobustSmc:
@@ -313,11 +378,17 @@ class RobustSmc:
             mu_road = mu_c
         lam_d = self.target(lambda_d, mu_road)
         lam_s, n_s, f_a, l_a = st.lam_s, st.n_s, st.f_a, st.l_a
-        d_s, a_s, x1_m, l_sum = st.d_s, st.a_s, st.x1_m, st.l_sum
+        d_s, a_s, x1_m, l_sum, fit = st.d_s, st.a_s, st.x1_m, st.l_sum, st.fit
         if r.probe and r.search and r.road_target and mu_road == mu_road:
-            lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum = self._search(st, x1, lam, lam_d)  # fmt: skip
+            lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit = self._search(st, x1, lam, lam_d)  # fmt: skip
             if lam_s > 0.0:
                 lam_d = -lam_s
+            if x1 < r.confirm_speed_radps and lam_d > -r.min_target:
+                # Below the confirmation speed the table's least target again: there the
+                # speed estimate's error in slip grows (sensor noise, the tone wheel), and a
+                # target nearer zero than that error reads a rolling wheel as on target and
+                # leaves the brake at its floor while the car rolls on.
+                lam_d = -r.min_target
         s = lam - lam_d
         scale = mu_road / m.mu_p if mu_road == mu_road else 1.0
         mu_now = -m.mu(lam) * scale  # adhesion magnitudes while braking
@@ -327,7 +398,7 @@ class RobustSmc:
         if r.probe:
             probe = self._probe(st, x1, x2, s, mu_road)
             if probe is not None:
-                probe = probe.searched(lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0)
+                probe = probe.searched(lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0, fit)
                 return probe, ControllerOutput(0.0, s, lam, self.q, False, False, lam_d)
         sw = s / r.phi if -r.phi < s < r.phi else (1.0 if s > 0.0 else -1.0)
         gain = x1c / m.b3
@@ -352,24 +423,24 @@ class RobustSmc:
         if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_f > mu_ref:
             mu_ref = mu_f
         new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor, s_floor, mu_c,
-                             lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum)  # fmt: skip
+                             lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit)  # fmt: skip
         return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
 
     def _search(self, st: RobustSmcState, x1: float, lam: float,
-                lam_d: float) -> tuple[float, int, float, float, float, float, float, float]:  # fmt: skip
-        """The peak search's fields this period: (lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum)."""
+                lam_d: float) -> tuple[float, int, float, float, float, float, float, float, Fit]:  # fmt: skip
+        """The peak search's fields this period: (lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit)."""
         r, m = self.r, self.model
         lam_s, n_s, f_a, l_a, d_s = st.lam_s, st.n_s, st.f_a, st.l_a, st.d_s
         if st.n_ok < self._n_sstart or x1 < r.search_min_speed_radps:
-            return lam_s, 0, f_a, l_a, 0.0, st.a_s, 0.0, 0.0
+            return lam_s, 0, f_a, l_a, 0.0, st.a_s, 0.0, 0.0, st.fit
         if n_s == 0:
             # (Re)start from the table's target (or the last search's): the first step measures
             # the adhesion there (f_a = 0: none yet), then one step of search_first, up from
             # the table's target, down from the last search's (after a probe the slip is
             # re-taken at speeds where past the peak the wheel runs away faster).
             if lam_s > 0.0:
-                return self._clamp_s(lam_s), 1, 0.0, 0.0, -r.search_first_again, st.a_s, 0.0, 0.0
-            return self._clamp_s(-lam_d), 1, 0.0, 0.0, r.search_first, st.a_s, 0.0, 0.0
+                return self._clamp_s(lam_s), 1, 0.0, 0.0, -r.search_first_again, st.a_s, 0.0, 0.0, st.fit
+            return self._clamp_s(-lam_d), 1, 0.0, 0.0, r.search_first, st.a_s, 0.0, 0.0, st.fit
         cur = -lam_d if lam_s <= 0.0 else lam_s
         e = -lam - cur
         a_s = st.a_s + self._h * ((e if e > 0.0 else -e) - st.a_s)
@@ -381,7 +452,7 @@ class RobustSmc:
         elif n_s > self._n_sstep - half:
             l_sum -= lam
         if n_s < self._n_sstep:
-            return lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum
+            return lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, st.fit
         # The adhesion over the step's second half from the vehicle's deceleration: the matched
         # injection makes x1_hat integrate the true deceleration (the road curve's shape does
         # not enter it, while mu_road carries the nominal curve's until it has converged).
@@ -411,7 +482,21 @@ class RobustSmc:
                 size = r.search_delta_max if size > r.search_delta_max else size
                 if df > tol or df < -tol:
                     move = size * up
-        return self._clamp_s(lam_s + move), 1, f, lm, move, a_s, 0.0, 0.0
+        new = lam_s + move
+        fit = st.fit
+        if r.search_fit and f > 0.0 and lm > 0.005 and a_s <= r.search_osc:
+            fit = fit_add(fit, lm, f, r.search_fit_forget, r.search_fit_spread)
+            lp = fit[5]  # the last peak the points determined (0: none yet)
+            if lp > 0.0:
+                # The paper's curve through the steps' points: never past search_fit_cap of
+                # its peak slip, and straight to search_fit_up of it from below.
+                if new > r.search_fit_cap * lp:
+                    new = r.search_fit_cap * lp
+                elif new < r.search_fit_up * lp:
+                    up = r.search_fit_up * lp
+                    new = up if up < new + r.search_delta_max else new + r.search_delta_max
+                move = new - lam_s
+        return self._clamp_s(new), 1, f, lm, move, a_s, 0.0, 0.0, fit
 
     def _clamp_s(self, lam_s: float) -> float:
         """The search's target within its bounds."""

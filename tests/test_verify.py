@@ -166,25 +166,40 @@ def test_envelope_peak_search_corners_hold(surface, name):
     _holds(surface, name)
 
 
+# The paper's curve at the envelope's lower end of lambda_p: the search's fit of the curve
+# holds the target at 0.85-0.95 of its peak slip (before: the least target, 0.08, past the
+# peak, 1.13-1.92 x limit), with a 48-tooth wheel and after adhesion jumps too.
+@pytest.mark.parametrize("name", ["nominal", "48-tooth wheel", "jump to 0.2 at 1 s", "jump to 0.9 at 1 s"])
+def test_envelope_paper_006_corners_hold(name):
+    _holds("paper 0.06", name)
+
+
 def test_paper_curve_at_lambda_p_0_06_completes_every_stop():
-    """Not within 10 % (README), but the stop completes without a lock in the corners that
-    did not stop before the peak search (the brake lag and the 48-tooth wheel)."""
+    """Not within 10 % in every corner (README), but the stop completes without a lock in
+    the corners outside: a car unlike the calibration, the brake lag, the 10 ms period (the
+    lag once kept the wheel locked: a plateau of the locked wheel was taken for the car's
+    speed, and the ECU read the car as stopped)."""
     from tools.verify.envelope import CORNERS, corner
 
-    for name in ("lag 20 ms + dead 5 ms", "48-tooth wheel"):
+    for name in ("mass -20 %", "mass +30 %", "r_w +10 %", "lag 20 ms + dead 5 ms", "ECU period 10 ms", "noise 0.5 rad/s"):
         stopped, lock, ratio = corner("paper 0.06", CORNERS[name])
         assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio < 2.0, (name, stopped, lock, ratio)
 
 
-# Measured not to hold yet (README, "Robustness envelope"): the paper's curve at lambda_p
-# 0.06 on every corner (its peak lies below the least target, 0.08, and past it the wheel is
-# unstable faster than the loop's delay allows the law to correct), and at lambda_p 0.30
-# the corners whose stops the peak search cannot make short enough.
-FAILING_PAPER_030 = ("mass -20 %", "lag 20 ms + dead 5 ms", "jump to 0.2 at 1 s")
+# Measured not to hold yet (README, "Robustness envelope"): on the paper's curve, a car
+# unlike the calibration at lambda_p 0.06 (the speed estimate drifts until the first
+# anchor, and a slip a few per cent off costs most on a curve that peaks at 0.06), the
+# ECU period 10 ms and the sensor noise there, the brake lag on both, and at lambda_p 0.30
+# the lighter car and the jumps.
+FAILING: frozenset[tuple[str, str]] = frozenset(
+    [("paper 0.06", n) for n in ("mass -20 %", "mass +30 %", "r_w -10 %", "r_w +10 %", "lag 20 ms + dead 5 ms",
+                                 "ECU period 10 ms", "noise 0.5 rad/s")]
+    + [("paper 0.30", n) for n in ("mass -20 %", "lag 20 ms + dead 5 ms", "jump to 0.2 at 1 s", "jump to 0.9 at 1 s")]
+)  # fmt: skip
 
 
 def _failing(surface: str, name: str) -> bool:
-    return surface == "paper 0.06" or (surface == "paper 0.30" and name in FAILING_PAPER_030)
+    return (surface, name) in FAILING
 
 
 def _grid() -> list:

@@ -16,7 +16,7 @@ import numpy as np
 from dbc.record import names
 from ecu import record as ecu_record
 from ecu.config import EcuConfig, ecu_config
-from ecu.core import EcuInput
+from ecu.core import EcuInput, EcuState
 from plant_emulator import record as plant_record
 from plant_emulator.config import plant_config
 from plant_emulator.plant import Plant, PlantConfig, noise_samples
@@ -53,8 +53,11 @@ class OfflineRun:
     stopped: bool  # ended below the stop speed (not at the end time)
 
 
-def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0) -> OfflineRun:
-    """Run a scenario to its stop or end time; one trace row per ECU period."""
+def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0,
+             observe: Callable[[EcuState], None] | None = None) -> OfflineRun:  # fmt: skip
+    """Run a scenario to its stop or end time; one trace row per ECU period. ``observe``,
+    if given, sees the ECU's state after each period (what the trace does not carry: the
+    observers' and the controller's internals)."""
     run = read_run(doc)
     pcfg = plant_config(doc)
     ecfg = ecu_config(doc)
@@ -79,6 +82,8 @@ def simulate(doc: Document, *, quantiser: Quantiser | None = None, seed: int = 0
             v_ref_mps=q("v_ref", meas.v_ref_mps),
         )
         est, out = core.step(est, inp)
+        if observe is not None:
+            observe(est)
         cmd = q("torque_request", out.brake_torque_nm)
         new, res = plant.advance(pst, cmd)
         ecu_rows.append(ecu_record.row(k, plant.t(pst), inp, out, est, r_w, 0.0))

@@ -65,7 +65,9 @@ def limit_jump_m(v0: float, mu0: float, mu1: float, t_jump: float, g: float, c: 
     return math.log((a0 + c * v0 * v0) / (a0 + c * v1 * v1)) / (2 * c) + math.log(1.0 + c * v1 * v1 / a1) / (2 * c)
 
 
-def _document(surface: str, sets: tuple[str, ...]) -> Document:
+def document(surface: str, sets: tuple[str, ...]) -> Document:
+    """The corner's scenario: the surface's built-in one (or dry's with the paper's curve on a
+    0.8 road), the sliding observer, the ECU at nominal calibration, and ``sets``."""
     tyre = SURFACE_TYRES[surface]
     base = "dry" if tyre is not None else surface
     extra = (f"road.mu_peak={PAPER_ROAD}",) if tyre is not None else ()
@@ -79,7 +81,7 @@ def _document(surface: str, sets: tuple[str, ...]) -> Document:
 
 def corner(surface: str, sets: tuple[str, ...]) -> tuple[bool, float, float]:
     """(stopped, longest lock above 15 km/h [s], stop / limit with drag) of one corner."""
-    run = simulate(_document(surface, sets), quantiser=bus_quantiser())
+    run = simulate(document(surface, sets), quantiser=bus_quantiser())
     c, cfg = run.columns, run.plant_cfg
     veh = cfg.vehicle
     jumps = cfg.road.segments

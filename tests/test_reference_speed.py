@@ -1,0 +1,92 @@
+"""The anchored reference speed (ecu/reference_speed.py) and the robust SMC's fit of the
+paper's curve (ecu/robust_smc.py): what each learns, on the plant, with the ECU's
+calibration at nominal (tools/verify/envelope.py's corners)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecu.config import ecu_config
+from ecu.core import EcuState
+from ecu.reference_speed import ReferenceSpeedState
+from ecu.robust_smc import NO_FIT, fit_add
+from tools.sim.offline import bus_quantiser, simulate
+from tools.verify.envelope import CORNERS, document
+
+
+def _kappas(surface: str, sets: tuple[str, ...]) -> list[float]:
+    """The reference speed's deceleration scale after each anchor that moved it."""
+    seen: list[float] = []
+
+    def observe(st: EcuState) -> None:
+        obs = st.observer
+        assert isinstance(obs, ReferenceSpeedState)
+        if not seen or obs.kappa != seen[-1]:
+            seen.append(obs.kappa)
+
+    simulate(document(surface, sets), quantiser=bus_quantiser(), observe=observe)
+    return seen[1:]  # the first entry is the initial 1.0
+
+
+@pytest.mark.parametrize("surface,name,mass", [
+    ("paper 0.06", "mass +30 %", 1950.0),
+    ("paper 0.30", "mass -20 %", 1200.0),
+    ("dry", "mass +30 %", 1950.0),
+])  # fmt: skip
+def test_the_first_anchor_learns_the_cars_deceleration_scale(surface, name, mass):
+    """kappa = b1N/b2N as it is over as calibrated = 1500 kg / M_v, learnt within 2 % at the
+    first anchor: the drift is taken from x1 as integrated since the start, not from x1
+    after the spin-up pulled it to the wheel (before: 0.992 for 0.769 on the paper's 0.06)."""
+    kappas = _kappas(surface, CORNERS[name])
+    assert kappas, "no anchor in the stop"
+    assert kappas[0] == pytest.approx(1500.0 / mass, rel=0.02), kappas[:3]
+
+
+def test_a_wheel_that_never_spins_up_is_no_plateau():
+    """A release in which the wheel stays locked (a brake slower than believed, still
+    applied) reads a flat 0: x1 must not be anchored there (before, after a long stretch
+    without an anchor, it was, and the ECU read the car as stopped and handed the locked
+    wheel to the driver)."""
+    doc = document("dry", ())
+    obs = ecu_config(doc).core.observer
+    st = obs.initial(80.0, 80.0)
+    y = 80.0
+    for _ in range(2000):  # braking from 80 to about 20 rad/s without a release
+        y -= 0.03
+        st, _est = obs.step(st, y * 0.9, -1000.0)
+    before = st.x1
+    assert before > 15.0
+    for _ in range(200):  # released, the wheel locked
+        st, est = obs.step(st, 0.0, 0.0)
+        assert est.x1 > 0.5 * before, est.x1
+
+
+@pytest.mark.parametrize("lambda_p", [0.06, 0.17, 0.30])
+def test_the_fit_finds_the_papers_peak_from_points_below_it(lambda_p):
+    def mu(lam: float) -> float:
+        return 2.0 * 0.8 * lambda_p * lam / (lambda_p**2 + lam**2)
+
+    fit = NO_FIT
+    for frac in (0.5, 0.65, 0.8, 0.7):
+        fit = fit_add(fit, frac * lambda_p, mu(frac * lambda_p), 0.7, 0.005)
+    assert fit[5] == pytest.approx(lambda_p, rel=1e-6)
+
+
+def test_the_fit_needs_three_points_apart():
+    fit = NO_FIT
+    for _ in range(5):  # the same slip: no line
+        fit = fit_add(fit, 0.05, 0.78, 0.7, 0.005)
+    assert fit[5] == 0.0
+    fit = fit_add(fit_add(NO_FIT, 0.04, 0.74, 0.7, 0.005), 0.05, 0.79, 0.7, 0.005)
+    assert fit[5] == 0.0  # two points: not yet
+
+
+def test_the_search_holds_the_papers_006_curve_just_below_its_peak():
+    """The target from the fit: within 0.85-0.95 of the peak slip 0.06 while the car still
+    rolls fast (before: at the least target, 0.08, past the peak, and the slip swung)."""
+    run = simulate(document("paper 0.06", ()), quantiser=bus_quantiser())
+    c = run.columns
+    mid = (c["t_s"] > 1.0) & (c["v_mps"] > 8.0)
+    target = float(np.median(-c["slip_target"][mid]))
+    assert 0.045 <= target <= 0.06, target
