@@ -258,7 +258,8 @@ class EcuNode:
         sensor_ok = ws.sensor_status is _SENSOR_OK
         last = self.last_out
         sup = self.supervisor
-        verdict = sup.wheel_speed(t, gap, y, sensor_ok, last is not None and last.brake_torque_nm > 0.0)
+        locked = not sensor_ok and self.state is not None and self.core.reads_dark_as_locked(self.state)
+        verdict = sup.wheel_speed(t, gap, y, sensor_ok, last is not None and last.brake_torque_nm > 0.0, locked)
         if verdict is _RECOVERED:
             self.state = None  # start afresh from the fresh measurements
         if self.state is None:

@@ -47,6 +47,11 @@ class EcuParams:
     # Below this speed a production ABS hands braking back to the driver (slip loses meaning
     # towards standstill, and the discrete loop meets the stiff low-speed slip dynamics).
     min_active_speed_mps: float = 1.0
+    # A tone wheel shows no edges when the wheel stops: a sensor status DROPOUT while the ABS
+    # brakes the car and the wheel was already below lock_ratio of the car's speed is a
+    # locked wheel, read as speed 0 for up to dark_s (EcuCore.reads_dark_as_locked).
+    dark_s: float = 0.1
+    lock_ratio: float = 0.8
 
 
 class EcuInput:
@@ -86,13 +91,14 @@ class EcuInput:
 
 
 class EcuState:
-    __slots__ = ("k", "controller", "observer", "applied_nm", "estimate")
+    __slots__ = ("k", "controller", "observer", "applied_nm", "estimate", "dark")
 
     k: int  # periods handled; t = k * period
     controller: Any  # the controller's own state (ecu.controller)
     observer: Any
     applied_nm: float  # the request sent last period: the torque the observer assumes
     estimate: Estimate  # the last estimate, held while the sensor cannot be read
+    dark: int  # periods in a row without tooth edges (sensor status DROPOUT)
 
     def __init__(
         self,
@@ -101,12 +107,14 @@ class EcuState:
         observer: Any,
         applied_nm: float,
         estimate: Estimate,
+        dark: int = 0,
     ) -> None:
         self.k = k
         self.controller = controller
         self.observer = observer
         self.applied_nm = applied_nm
         self.estimate = estimate
+        self.dark = dark
 
 
 class EcuOutput:
@@ -149,6 +157,21 @@ class EcuCore:
         self.p = params
         self.controller = controller
         self.observer = observer
+        self._n_dark = int(round(params.dark_s / params.period_s))
+
+    def reads_dark_as_locked(self, st: EcuState) -> bool:
+        """Whether a sample without tooth edges (sensor status DROPOUT) this period reads as a
+        locked wheel, speed 0, rather than a failed sensor: the ABS was braking the car above
+        min_active_speed and the wheel had fallen below lock_ratio of the car's speed (a tone
+        wheel that stops gives no edges: in FALLBACK the driver's demand would then hold it
+        locked for the rest of the stop, since a wheel that does not turn never brings the
+        edges back), and the wheel has been dark for less than dark_s (time enough for a
+        released wheel to spin up; a wheel that stays dark has a failed sensor)."""
+        if st.dark:
+            return st.dark < self._n_dark
+        e, p = st.estimate, self.p
+        return (self._n_dark > 0 and st.applied_nm > 0.0 and e.x1 * p.r_w >= p.min_active_speed_mps
+                and e.x2 < p.lock_ratio * e.x1)  # fmt: skip
 
     def initial(self, y0: float, x1_0: float, applied_nm: float = 0.0) -> EcuState:
         return EcuState(0, self.controller.initial(), self.observer.initial(y0, x1_0), applied_nm, Estimate(x1_0, y0))
@@ -157,7 +180,14 @@ class EcuCore:
         p = self.p
         t = st.k * p.period_s if inp.t_s is None else inp.t_s
         x1_ref = inp.v_ref_mps / p.r_w if inp.v_ref_mps is not None else None
-        if inp.sensor_ok and inp.plausible:
+        locked = not inp.sensor_ok and self.reads_dark_as_locked(st)
+        if locked:
+            # A stopped tone wheel: the controller sees the wheel at 0; the observer predicts
+            # (a made-up 0 would open a release whose flat start and slow spin-up after the
+            # lock its plateau test could take for the car's speed).
+            obs = self.observer.predict(st.observer, -st.applied_nm)
+            est = Estimate(obs.x1 if obs is not None else st.estimate.x1, 0.0)
+        elif inp.sensor_ok and inp.plausible:
             obs, est = self.observer.step(st.observer, inp.omega_w_radps, -st.applied_nm, x1_ref)
         else:  # no wheel speed to trust: the model alone carries the estimate
             obs = self.observer.predict(st.observer, -st.applied_nm)
@@ -166,13 +196,15 @@ class EcuCore:
         demand = inp.brake_demand_nm if inp.brake_demand_nm > 0.0 else 0.0
         mu_road = internals(obs)[3]  # the observer's road-peak estimate (NaN: none)
         ctrl, out = self.controller.step(st.controller, est.x1, est.x2, lam_d, 0.0, demand, mu_road)
-        if inp.fallback or not inp.sensor_ok:
+        if inp.fallback or not (inp.sensor_ok or locked):
             mode, torque, ctrl = EcuMode.FALLBACK, demand, st.controller
         elif demand < p.activation_demand_nm or est.x1 * p.r_w < p.min_active_speed_mps:
             mode, torque, ctrl = EcuMode.PASSIVE, demand, self.controller.initial()
         else:
-            mode, torque = EcuMode.ABS_ACTIVE, out.brake_torque_nm
-        new = EcuState(st.k + 1, ctrl, obs, torque, est)
+            # A locked wheel is released fully: its friction can be below a controller's floor.
+            mode, torque = EcuMode.ABS_ACTIVE, 0.0 if locked else out.brake_torque_nm
+        dark = st.dark + 1 if not inp.sensor_ok and (locked or st.dark) else 0
+        new = EcuState(st.k + 1, ctrl, obs, torque, est, dark)
         # The target the controller used (the SMC may choose its own from the road estimate).
         return new, EcuOutput(torque, mode, est, out.slip, lam_d if out.target != out.target else out.target, out.s, out.k, out.saturated)
 
@@ -183,4 +215,4 @@ class EcuCore:
         for _ in range(periods):
             obs = self.observer.predict(obs, -st.applied_nm)
         est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
-        return EcuState(st.k + periods, st.controller, obs, st.applied_nm, est)
+        return EcuState(st.k + periods, st.controller, obs, st.applied_nm, est, st.dark)

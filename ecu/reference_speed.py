@@ -91,7 +91,8 @@ class ReferenceSpeedParams:
     """period_s: the ECU period [s]; release_torque_nm: at or below this applied torque the
     brake counts as released [N m]; tau_f_s: the wheel-speed filter of the plateau test [s];
     flat_s: how long the filtered wheel speed must stay within rise_tol of its top for a
-    plateau [s]; rise_tol_radps + rise_tol_rel y: that tolerance [rad/s] (0.3 rad/s is
+    plateau [s], and two samples at least (at a 10 ms period one sample of a wheel still
+    spinning up was taken for a plateau); rise_tol_radps + rise_tol_rel y: that tolerance [rad/s] (0.3 rad/s is
     above the 4 ms filter's noise at 0.5 rad/s of sensor noise); min_release_s: a shorter
     release anchors nothing [s]; kappa_min, kappa_max: bounds of the learnt scale (a car
     from 0.6 to 1.6 times the calibrated b2N / b1N); D_half_radps: the decrease at which an
@@ -129,7 +130,7 @@ class ReferenceSpeed:
         self.params = params
         T = params.period_s
         self._a = T / (T + params.tau_f_s)  # EMA weight of the plateau filter
-        self._n_flat = max(1, int(round(params.flat_s / T)))
+        self._n_flat = max(2, int(round(params.flat_s / T)))
         self._n_min = max(1, int(round(params.min_release_s / T)))
         self._b2N = inner.params.model.b2N
         self._b = T / (T + params.torque_lag_s)

@@ -36,7 +36,8 @@ from leaving the brake off:
   observer re-anchors x1 on the free-rolling wheel, when the road estimate falls by
   ``probe_drop`` below the best seen since the slip settled (with the slip estimate held,
   a falling force means the true slip left the peak: the speed estimate drifted, or the
-  road changed), when the torque floor has held the request up for ``floor_probe_s``,
+  road changed), when the torque floor has held the request up for a ``floor_probe_s``
+  window in which the slip came back by less than 0.01,
   and once before the speed estimate falls below ``confirm_speed_radps`` on a low road
   (where the ECU would hand the brake to the driver and a wrong estimate would lock the
   wheel of a car still rolling). A release lasts at most ``max_release_s``.
@@ -127,7 +128,8 @@ class RobustSmcParams:
     the speed; floor_mu: outside a release the request never falls below b2N floor_mu /
     b3, the torque that holds this adhesion on the nominal wheel (0.03: 60 % of ice's
     peak, so a wheel on ice still spins up under it); floor_probe_s: a request held up by
-    the floor this long, while the slip does not come back, also starts a probe [s];
+    the floor this long, while the slip came back by less than 0.01 in that time, also
+    starts a probe [s];
     tau_f_s, flat_s, rise_tol_radps, rise_tol_rel: the plateau test on the wheel speed, as
     ``ecu.reference_speed``'s (flat_s and the factor 6 longer than the observer's, so the
     observer has anchored when the brake comes back); min_release_s, max_release_s: the
@@ -246,7 +248,8 @@ class RobustSmcState:
     settled (0: none yet); x2_f, x2_top, n_flat the plateau test on the wheel speed [rad/s];
     confirmed: the low-speed confirmation was made; mu_f the road estimate filtered over
     mu_tau_s, which the fall is judged on (0: none yet); n_floor the periods the request
-    has been held up by the floor, s_floor the sliding variable when that began; mu_c the
+    has been held up by the floor, s_floor the sliding variable when that began, or when its
+    last floor_probe_s window did; mu_c the
     road estimate the target and the equivalent control use, filtered over road_tau_s
     (0: none yet). The peak search: lam_s its target (0: not started), n_s the periods into
     its step (0: (re)start), f_a and l_a the adhesion and |slip| measured over the last
@@ -415,7 +418,7 @@ class RobustSmc:
         floor = m.b2N * r.floor_mu / m.b3 if r.probe else 0.0
         floor = lim if floor > lim else floor
         n_floor = st.n_floor + 1 if brake < floor else 0
-        s_floor = s if st.n_floor == 0 else st.s_floor
+        s_floor = s if st.n_floor % self._n_floor == 0 else st.s_floor  # per floor_probe_s window
         brake = floor if brake < floor else (lim if brake > lim else brake)
         mu_ref, mu_f = st.mu_ref, st.mu_f
         if mu_road == mu_road:  # unfiltered until settled: it converges from the model's peak then
@@ -517,7 +520,10 @@ class RobustSmc:
             # past the peak, where the force falls and the fall test sees it; ice's and
             # snow's curves are flat there.
             low = not confirmed and x1 < r.confirm_speed_radps and st.mu_f < r.confirm_below_mu
-            stuck = st.n_floor >= self._n_floor and s <= st.s_floor + 0.01
+            # Held up by the floor for a whole window in which the slip came back by less than
+            # 0.01: a stretch of progress then a stall (a speed estimate drifted high reads a
+            # rolling wheel as deep slip) is stuck too.
+            stuck = st.n_floor >= self._n_floor and st.n_floor % self._n_floor == 0 and s <= st.s_floor + 0.01
             if not (drop or low or stuck):
                 return None
             confirmed = confirmed or low

@@ -72,18 +72,22 @@ class Supervisor:
         self.fallback = True
         self.good_in_row = 0
 
-    def wheel_speed(self, t_s: float, gap: int, y: float, sensor_ok: bool, braking: bool) -> Verdict:
+    def wheel_speed(self, t_s: float, gap: int, y: float, sensor_ok: bool, braking: bool,
+                    locked: bool = False) -> Verdict:  # fmt: skip
         """One WheelSpeed sample ``y`` [rad/s] at t_k, ``gap`` periods after the last one
-        that came (0: the next in sequence), with the brake applied or not."""
+        that came (0: the next in sequence), with the brake applied or not; ``locked``: a
+        sample without tooth edges reads as a locked wheel (``EcuCore.reads_dark_as_locked``),
+        not as a drop-out."""
         if gap > 0:
             self.memory.report("LOST_FRAMES", t_s, gap)
             if gap >= self.timeout_periods and not self.fallback:
                 self.timeouts += 1  # seen in the sequence (lockstep has no wall clock)
                 self._enter_fallback("WHEEL_SPEED_TIMEOUT", dbc.FaultFlag.WHEEL_SPEED_TIMEOUT, t_s)
         if not sensor_ok:
-            self._enter_fallback("SENSOR_DROPOUT", dbc.FaultFlag.SENSOR_DROPOUT, t_s)
+            if not locked:
+                self._enter_fallback("SENSOR_DROPOUT", dbc.FaultFlag.SENSOR_DROPOUT, t_s)
             self.plausibility.reset()
-            return _USE  # the core sees sensor_ok False and passes the driver's demand
+            return _USE  # the core sees sensor_ok False: a locked wheel, or it passes the driver's demand
         verdict = self.plausibility.check(y, 1 + gap, braking)
         if verdict is _SPIKE:
             self.memory.report("SENSOR_IMPLAUSIBLE", t_s)
