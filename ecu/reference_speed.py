@@ -89,22 +89,23 @@ class ReferenceSpeedState(NamedTuple):
 @dataclass(frozen=True, slots=True)
 class ReferenceSpeedParams:
     """period_s: the ECU period [s]; release_torque_nm: at or below this applied torque the
-    brake counts as released [N m]; tau_f_s: the wheel-speed filter of the plateau test [s];
-    flat_s: how long the filtered wheel speed must stay within rise_tol of its top for a
-    plateau [s], and two samples at least (at a 10 ms period one sample of a wheel still
-    spinning up was taken for a plateau); rise_tol_radps + rise_tol_rel y: that tolerance [rad/s] (0.3 rad/s is
-    above the 4 ms filter's noise at 0.5 rad/s of sensor noise); min_release_s: a shorter
-    release anchors nothing [s]; kappa_min, kappa_max: bounds of the learnt scale (a car
-    from 0.6 to 1.6 times the calibrated b2N / b1N); D_half_radps: the decrease at which an
-    anchor's evidence about kappa counts half [rad/s]; torque_lag_s: the first-order lag
-    through which the sliding observer is given the requested torque [s]: the brake's
-    believed lag and dead time (a margin for an unknown lag made the nominal stops
-    longer: 1.017 against 1.006 on dry); bias_tau_s: the mean of the injection error is
-    taken over this [s]; late_s: a plateau the wheel did not rise to counts only this far
-    into a release [s] (a brake slower than believed holds the wheel flat until it lets
-    go: 25 ms of unknown lag and dead time in the envelope); bound_tau_s: the filter of the
-    wheel speed that bounds x1 from below [s] (the plateau filter's 4 ms let sensor noise
-    push x1_hat up by its peaks: about 4 % at 3 m/s with 0.4 rad/s in a sweep draw)."""
+    brake counts as released [N m]; tau_f_s: the wheel-speed filter of the plateau test
+    [s]; flat_s: how long the filtered wheel speed must stay within rise_tol of its top
+    for a plateau [s], and two samples at least (at a 10 ms period one sample of a wheel
+    still spinning up was taken for a plateau); rise_tol_radps + rise_tol_rel y: that
+    tolerance [rad/s] (0.3 rad/s is above the 4 ms filter's noise at 0.5 rad/s of sensor
+    noise); min_release_s: a shorter release anchors nothing [s]; kappa_min, kappa_max:
+    bounds of the learnt scale (a car from 0.6 to 1.6 times the calibrated b2N / b1N);
+    D_half_radps: the decrease at which an anchor's evidence about kappa counts half
+    [rad/s]; torque_lag_s: the first-order lag through which the sliding observer is
+    given the requested torque [s]: the brake's believed lag and dead time (a margin for
+    an unknown lag made the nominal stops longer: 1.017 against 1.006 on dry);
+    bias_tau_s: the mean of the injection error is taken over this [s]; late_s: a
+    plateau the wheel did not rise to counts only this far into a release [s] (a brake
+    slower than believed holds the wheel flat until it lets go: 25 ms of unknown lag and
+    dead time in the envelope); bound_tau_s: the filter of the wheel speed that bounds
+    x1 from below [s] (the plateau filter's 4 ms let sensor noise push x1_hat up by its
+    peaks: about 4 % at 3 m/s with 0.4 rad/s in a sweep draw)."""
 
     period_s: float
     release_torque_nm: float = 1.0
