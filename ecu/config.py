@@ -165,8 +165,8 @@ def ecu_config(doc: Document) -> EcuConfig:
         activation_demand_nm=e.quantity("activation_demand", "N*m", 10.0, min=0.0),
         min_active_speed_mps=e.quantity("min_active_speed", "m/s", 1.0, min=0.0),
         # A locked wheel's dark tone wheel (no edges) is released, not a drop-out; not for
-        # "off", which passes the driver's demand whatever the wheel does.
-        dark_s=0.0 if kind == "off" else e.quantity("dark_wheel_time", "s", 0.1, min=0.0, max=1.0),
+        # "off", which passes the driver's demand whatever the wheel does (EcuParams.dark_s).
+        dark_s=0.0 if kind == "off" else e.quantity("dark_wheel_time", "s", 0.2, min=0.0, max=1.0),
     )
     # 10 periods (10 ms at 1 ms): shorter than the E2E counter's 16-frame wrap, so a gap the
     # counter cannot see is always caught by the timeout.

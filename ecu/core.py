@@ -47,10 +47,12 @@ class EcuParams:
     # Below this speed a production ABS hands braking back to the driver (slip loses meaning
     # towards standstill, and the discrete loop meets the stiff low-speed slip dynamics).
     min_active_speed_mps: float = 1.0
-    # A tone wheel shows no edges when the wheel stops: a sensor status DROPOUT while the ABS
-    # brakes the car and the wheel was already below lock_ratio of the car's speed is a
-    # locked wheel, read as speed 0 for up to dark_s (EcuCore.reads_dark_as_locked).
-    dark_s: float = 0.1
+    # A tone wheel shows no edges when the wheel stops: a sensor status DROPOUT while the car
+    # moves and the wheel was already below lock_ratio of the car's speed is a locked wheel,
+    # read as speed 0 for up to dark_s (EcuCore.reads_dark_as_locked). 0.2 s: a wheel
+    # released from a lock on the paper's curve at lambda_p 0.06 on a 0.2 road (2 % of
+    # adhesion at full slip) needs about 0.1 s to turn one tooth of a 48-tooth wheel.
+    dark_s: float = 0.2
     lock_ratio: float = 0.8
 
 
@@ -161,17 +163,18 @@ class EcuCore:
 
     def reads_dark_as_locked(self, st: EcuState) -> bool:
         """Whether a sample without tooth edges (sensor status DROPOUT) this period reads as a
-        locked wheel, speed 0, rather than a failed sensor: the ABS was braking the car above
-        min_active_speed and the wheel had fallen below lock_ratio of the car's speed (a tone
-        wheel that stops gives no edges: in FALLBACK the driver's demand would then hold it
-        locked for the rest of the stop, since a wheel that does not turn never brings the
-        edges back), and the wheel has been dark for less than dark_s (time enough for a
-        released wheel to spin up; a wheel that stays dark has a failed sensor)."""
+        locked wheel, speed 0, rather than a failed sensor: the car is estimated above
+        min_active_speed, the wheel had fallen below lock_ratio of its speed, and it has been
+        dark for less than dark_s (time enough for a released wheel to spin up; one that stays
+        dark has a failed sensor). A tone wheel that stops gives no edges: in FALLBACK the
+        driver's demand would hold it locked for the rest of the stop, since a wheel that
+        does not turn never brings the edges back. Whatever the last request: a wheel that
+        went dark just after the ECU's own release, taken for a drop-out, got the driver's
+        full demand for a period and locked."""
         if st.dark:
             return st.dark < self._n_dark
         e, p = st.estimate, self.p
-        return (self._n_dark > 0 and st.applied_nm > 0.0 and e.x1 * p.r_w >= p.min_active_speed_mps
-                and e.x2 < p.lock_ratio * e.x1)  # fmt: skip
+        return self._n_dark > 0 and e.x1 * p.r_w >= p.min_active_speed_mps and e.x2 < p.lock_ratio * e.x1
 
     def initial(self, y0: float, x1_0: float, applied_nm: float = 0.0) -> EcuState:
         return EcuState(0, self.controller.initial(), self.observer.initial(y0, x1_0), applied_nm, Estimate(x1_0, y0))

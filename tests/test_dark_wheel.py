@@ -17,7 +17,7 @@ import pytest
 
 import dbc
 from ecu.config import ecu_config
-from ecu.core import EcuInput, EcuMode
+from ecu.core import EcuInput, EcuMode, EcuState
 from ecu.supervisor import Supervisor, Verdict
 from scenarios.overrides import apply_overrides, load_with
 from scenarios.reader import ScenarioError, load
@@ -58,6 +58,29 @@ def test_a_locking_wheel_that_goes_dark_is_released_then_falls_back_if_it_stays_
     assert out.mode is EcuMode.FALLBACK and out.brake_torque_nm == DEMAND
     st, out = core.step(st, EcuInput(0.0, False, DEMAND))
     assert out.mode is EcuMode.FALLBACK  # no second grace while it stays dark
+
+
+def test_a_wheel_that_goes_dark_just_after_the_ecus_own_release_is_locked_too():
+    # Sweep draw 1876 (lambda_p 0.06, jump to 0.2): the SMC released (request 0), the wheel
+    # went dark the next period and was taken for a drop-out: 2,500 N m for one period
+    # locked it, and the dark window ran out before it turned a tooth again.
+    core = _core()
+    st = _braked_to(core, 0.2)
+    released = EcuState(st.k, st.controller, st.observer, 0.0, st.estimate, 0)
+    assert core.reads_dark_as_locked(released)
+    _, out = core.step(released, EcuInput(0.0, False, DEMAND))
+    assert out.mode is EcuMode.ABS_ACTIVE and out.brake_torque_nm == 0.0
+
+
+# Envelope sweep draws (lambda_p 0.06, jump to 0.2 at 1 s, 48 teeth) whose wheel, released
+# from a lock at 2.5 m/s with 2 % of adhesion at full slip, turned less than a tooth in
+# 100 ms: the ECU fell back, the driver's demand held it locked at 0.024 g, and the car
+# did not stop within 15 s. 866: 2 ms period, 16 ms lag; 224: 1 ms period, 12 ms lag.
+@pytest.mark.parametrize("run_id", [866, 224])
+def test_a_slow_spin_up_out_of_a_lock_gets_the_200_ms_window_and_the_car_stops(run_id):
+    doc, seed = _draw(run_id)
+    assert simulate(doc, quantiser=bus_quantiser(), seed=seed).stopped
+    assert not simulate(_with(doc, 'ecu.dark_wheel_time="0.1 s"'), quantiser=bus_quantiser(), seed=seed).stopped
 
 
 @pytest.mark.parametrize("sets", [(), ('controller.kind="off"',), ('ecu.dark_wheel_time="0 s"',)])

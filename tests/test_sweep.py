@@ -13,10 +13,11 @@ import pytest
 from tools.cli import main
 from tools.cli.sweep import envelope_path
 from tools.sweep import execute as ex
-from tools.sweep.metrics import METRICS, RunInfo, max_lock_s_above_15kmh, slip_rms
+from tools.analysis.metrics import limit_on_road_m
+from tools.sweep.metrics import METRICS, RunInfo, evaluate, max_lock_s_above_15kmh, slip_rms
 from tools.sweep.results import RESULTS
-from tools.sweep.runs import expand
-from tools.sweep.spec import SpecError, load_spec
+from tools.sweep.runs import Run, expand
+from tools.sweep.spec import SpecError, load_spec, override
 
 # Short stops (0.3 s of a 25 m/s stop): a run costs tens of milliseconds.
 SMALL = """
@@ -196,6 +197,22 @@ def test_the_envelope_spec_loads_and_expands():
 
 def info(period_s: float = 0.01) -> RunInfo:
     return RunInfo(stopped=True, period_s=period_s, mu_p=0.8, g=9.81, drag_per_mass=0.0, T_max=2500.0, phi=0.02)
+
+
+def test_a_jump_draws_stop_ratio_and_epsilon_are_against_the_road_it_braked_on():
+    # The envelope's dry draw with the jump to 0.2 at 1 s: against the base road's limit
+    # the SMC's stop read 2.8-4 times the limit, the jump to 0.9 below 1, and epsilon the
+    # 45 -> 15 km/h braking on the 0.2 road over the dry peak.
+    spec = load_spec(envelope_path(), runs=1)
+    sets = (*spec.fixed, override("controller.kind", "smc"), override("run.end_time", "15 s"),
+            override("road.segment", [{"start": "1 s", "end": "100 s", "mu_peak": 0.2}]))  # fmt: skip
+    cols, info = ex.simulate_run(Run(0, "smc", 0, 0, 1, (), sets).document(spec.base), "offline", 1)
+    values = evaluate(("stopped", "stop_distance_m", "stop_ratio", "epsilon"), cols, info)
+    assert values["stopped"] == 1.0
+    limit = limit_on_road_m(25.0, info.profile, 9.81, info.drag_per_mass)
+    assert values["stop_ratio"] == pytest.approx(values["stop_distance_m"] / limit)
+    assert 1.0 < values["stop_ratio"] < 1.3
+    assert 0.9 < values["epsilon"] < 1.05  # over the 0.2 road's peak (drag adds ~1 %), not dry's 1.17 (0.17)
 
 
 def test_lock_time_counts_the_longest_lock_above_15_kmh():

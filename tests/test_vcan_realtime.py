@@ -151,7 +151,7 @@ def run_realtime(out: Path, period: str, end_time: str | None = None,
     from ecu.config import ecu_config
 
     pcfg, ctrl = plant_config(doc), ecu_config(doc).core.controller.p
-    summary = summarise(cols, period_s=pcfg.period_s, phi=ctrl.phi, mu_p=pcfg.road.mu_peak, g=pcfg.vehicle.g,
+    summary = summarise(cols, period_s=pcfg.period_s, phi=ctrl.phi, road=pcfg.road, g=pcfg.vehicle.g,
                         T_max=min(ctrl.T_max, pcfg.actuator.T_max), stopped=bool(plant_meta["stopped"]),
                         drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v)  # fmt: skip
     return RealtimeRun(out, read_run(doc).period_s, ecu_status, plant_status, ecu.text(), plant.text(), plant_rec,

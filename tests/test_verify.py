@@ -4,6 +4,7 @@ interface, the per-run metrics and ``abs-bench verify``'s catalogue and verdicts
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import pytest
 from ecu.config import ecu_config
 from plant_emulator.config import plant_config
 from plant_emulator.plant import Plant
+from plant_emulator.road import RoadProfile, RoadSegment
 from scenarios.overrides import load_with
 from scenarios.reader import ScenarioError
 from tools.analysis import metrics
@@ -93,6 +95,47 @@ def test_metrics_on_a_made_up_trace():
     assert metrics.braking_rate_z(tr, 9.81) == pytest.approx(8.0 / 9.81, rel=1e-3)
     assert metrics.limit_with_drag_m(20.0, 0.8, 9.81, 0.0, 1500.0) == pytest.approx(400 / (2 * 0.8 * 9.81))
     assert metrics.limit_with_drag_m(20.0, 0.8, 9.81, 0.4, 1500.0) < 400 / (2 * 0.8 * 9.81)
+
+
+def _integrated_stop_m(v0: float, road: RoadProfile, c: float, dt: float = 2e-5) -> float:
+    """The limit's motion, M dv/dt = -(mu M g + C_v v^2), integrated step by step (midpoint)."""
+    v, x, t = v0, 0.0, 0.0
+    while v > 0.0:
+        a = road.peak_at(t, x) * 9.81 + c * v * v
+        h = min(dt, v / a) if a > 0.0 else dt
+        x += (v - 0.5 * a * h) * h
+        v, t = v - a * h, t + h
+    return x
+
+
+@pytest.mark.parametrize("road", [
+    RoadProfile(0.8, "time", (RoadSegment(1.0, 1000.0, 0.2),)),  # the envelope's jump to 0.2
+    RoadProfile(0.05, "time", (RoadSegment(1.0, 1000.0, 0.9),)),  # and to 0.9 from ice
+    RoadProfile(0.8, "time", (RoadSegment(1.5, 2.0, 0.5),)),  # paper-fig6's icy patch
+    RoadProfile(0.8, "time", (RoadSegment(0.5, 1.5, 0.1), RoadSegment(1.0, 3.0, 0.0))),  # overlapping; none at all
+    RoadProfile(0.8, "distance", (RoadSegment(10.0, 20.0, 0.2), RoadSegment(15.0, 30.0, 0.5))),
+], ids=["jump-low", "jump-high", "patch", "overlap-time", "distance"])  # fmt: skip
+@pytest.mark.parametrize("c", [0.0, 0.4 / 1500])
+def test_the_limit_on_a_changing_road_is_the_integrated_motion(road, c):
+    assert metrics.limit_on_road_m(25.0, road, 9.81, c) == pytest.approx(_integrated_stop_m(25.0, road, c), rel=2e-5)
+
+
+def test_the_limit_on_a_uniform_road_is_the_closed_form_and_no_adhesion_never_stops():
+    c = 0.4 / 1500
+    assert metrics.limit_on_road_m(25.0, RoadProfile(0.8), 9.81, c) == pytest.approx(
+        metrics.limit_with_drag_m(25.0, 0.8, 9.81, 0.4, 1500.0), rel=1e-12)
+    frictionless = RoadProfile(0.8, "time", (RoadSegment(1.0, math.inf, 0.0),))
+    assert metrics.limit_on_road_m(25.0, frictionless, 9.81, c) == math.inf
+
+
+def test_the_road_peak_over_45_to_15_kmh_is_the_one_under_the_car_there():
+    t = np.arange(0.0, 3.0, 0.001)
+    v = np.maximum(0.0, 20.0 - 8.0 * t)  # 45 km/h at 0.94 s, 15 km/h at 1.98 s
+    tr = {"t_s": t, "v_mps": v, "distance_m": np.cumsum(v) * 0.001}
+    assert metrics.road_peak_over(tr, RoadProfile(0.8, "time", (RoadSegment(0.5, 9.0, 0.2),))) == 0.2
+    assert metrics.road_peak_over(tr, RoadProfile(0.8)) == 0.8
+    assert math.isnan(metrics.road_peak_over(tr, RoadProfile(0.8, "time", (RoadSegment(1.5, 9.0, 0.2),))))
+    assert math.isnan(metrics.road_peak_over({**tr, "v_mps": np.full_like(t, 20.0)}, RoadProfile(0.8)))
 
 
 def test_the_catalogue_names_and_the_lockstep_equals_the_cores():

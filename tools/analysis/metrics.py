@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from plant_emulator.road import RoadProfile
+
 KMH = 1.0 / 3.6  # [m/s] per km/h
 LOCK_SLIP = -0.98  # a wheel turning at 2 % of the vehicle's speed or less is locked (FMVSS 135: "100 % slip")
 LOCK_TOLERANCE_S = 0.1  # FMVSS 135 S7 and R13-H Annex 6: lock allowed above 15 km/h only for <= 0.1 s
@@ -42,6 +44,53 @@ def limit_with_drag_m(v0_mps: float, mu_peak: float, g: float, C_v: float, M_v: 
     if c <= 0.0:
         return v0_mps * v0_mps / (2.0 * mu_peak * g)
     return math.log(1.0 + c * v0_mps * v0_mps / (mu_peak * g)) / (2.0 * c)
+
+
+def _piece_in_time(v: float, a: float, c: float, dt: float) -> tuple[float, float]:
+    """(speed, distance) after dt [s] of M dv/dt = -(M a + C_v v^2), a = mu g, c = C_v / M_v;
+    speed 0 and the distance to rest when the car stops within dt (dt may be inf)."""
+    if a <= 0.0:  # no adhesion: drag alone, dv/dt = -c v^2, never at rest in finite time
+        if c <= 0.0:
+            return v, v * dt
+        return v / (1.0 + c * v * dt), math.log1p(c * v * dt) / c
+    if c <= 0.0:
+        v1 = v - a * dt
+        return (0.0, v * v / (2.0 * a)) if v1 <= 0.0 else (v1, (v * v - v1 * v1) / (2.0 * a))
+    # v(t) = sqrt(a/c) tan(atan(v sqrt(c/a)) - sqrt(a c) t); distance ln((a + c v^2) / (a + c v1^2)) / (2 c)
+    th = math.atan(v * math.sqrt(c / a)) - math.sqrt(a * c) * dt
+    v1 = math.sqrt(a / c) * math.tan(th) if th > 0.0 else 0.0
+    return v1, math.log((a + c * v * v) / (a + c * v1 * v1)) / (2.0 * c)
+
+
+def _piece_in_distance(v: float, a: float, c: float, dx: float) -> tuple[float, float]:
+    """(speed, distance) after dx [m] of the same motion (v dv/dx = -(a + c v^2)); speed 0 and
+    the distance to rest when the car stops within dx (dx may be inf)."""
+    if a <= 0.0:  # drag alone: dv/dx = -c v
+        return (v * math.exp(-c * dx) if c > 0.0 else v), dx
+    rest = v * v / (2.0 * a) if c <= 0.0 else math.log1p(c * v * v / a) / (2.0 * c)
+    if rest <= dx:
+        return 0.0, rest
+    v1_sq = v * v - 2.0 * a * dx if c <= 0.0 else (v * v + a / c) * math.exp(-2.0 * c * dx) - a / c
+    return math.sqrt(max(v1_sq, 0.0)), dx
+
+
+def limit_on_road_m(v0_mps: float, road: RoadProfile, g: float, drag_per_mass: float) -> float:
+    """The shortest stop from v0 with wind drag (c = C_v / M_v [1/m]) on a road whose peak
+    adhesion changes with time or distance (``RoadProfile``): the car at each instant
+    braking at the peak of the road under it, M dv/dt = -(mu(t or x) M g + C_v v^2), solved
+    in closed form piece by piece between the profile's edges. A road whose last piece
+    has no adhesion gives inf. Uniform: ``limit_with_drag_m``. Written by hand: it is the
+    two closed forms above between the edges; an ODE solver would only approximate them."""
+    edges = sorted({e for seg in road.segments for e in (seg.start, seg.end) if 0.0 < e < math.inf})
+    piece = _piece_in_time if road.by == "time" else _piece_in_distance
+    v, x, lo = v0_mps, 0.0, 0.0
+    for hi in [*edges, math.inf]:
+        v, dx = piece(v, road.peak_at(lo, lo) * g, drag_per_mass, hi - lo)  # lo: a time or a distance
+        x += dx
+        if v <= 0.0:
+            return x
+        lo = hi
+    return math.inf
 
 
 def stop_ratio(trace: dict[str, np.ndarray], limit_m: float) -> float:
@@ -96,6 +145,21 @@ def braking_rate_z(trace: dict[str, np.ndarray], g: float, v_from_mps: float = 4
     if not (t2 > t1):
         return float("nan")
     return (v_from_mps - v_to_mps) / (g * (t2 - t1))
+
+
+def road_peak_over(trace: dict[str, np.ndarray], road: RoadProfile, v_from_mps: float = 45.0 * KMH,
+                   v_to_mps: float = 15.0 * KMH) -> float:  # fmt: skip
+    """k_M for ``adhesion_utilisation``: the road's peak under the car while it slows from
+    v_from to v_to (the rows between the two crossings), NaN where it changes there or
+    the car never slows through both."""
+    t1, t2 = crossing_time_s(trace, v_from_mps), crossing_time_s(trace, v_to_mps)
+    if not (t2 > t1):
+        return float("nan")
+    t, x = trace["t_s"], trace["distance_m"]
+    i1 = max(0, int(np.searchsorted(t, t1)) - 1)  # the rows from the one before the first crossing
+    i2 = min(len(t) - 1, int(np.searchsorted(t, t2)))  # to the one at or after the second
+    peaks = {road.peak_at(float(t[i]), float(x[i])) for i in range(i1, i2 + 1)}
+    return peaks.pop() if len(peaks) == 1 else float("nan")
 
 
 def adhesion_utilisation(trace: dict[str, np.ndarray], g: float, k_M: float) -> float:

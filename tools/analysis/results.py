@@ -54,7 +54,7 @@ def write_results(out: Path, scenario: str, cols: dict[str, np.ndarray], pcfg: P
     params["feedback"] = ecfg.feedback
     params["scenario"] = scenario
     (out / "params.json").write_text(json.dumps(clean(params), indent=2, default=_json_default) + "\n")
-    summary = summarise(cols, period_s=pcfg.period_s, phi=ctrl.phi, mu_p=pcfg.road.mu_peak, g=pcfg.vehicle.g,
+    summary = summarise(cols, period_s=pcfg.period_s, phi=ctrl.phi, road=pcfg.road, g=pcfg.vehicle.g,
                         T_max=min(ctrl.T_max, pcfg.actuator.T_max), stopped=stopped,
                         drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v)  # fmt: skip
     summary = {"scenario": scenario, "feedback": ecfg.feedback, **summary, **(extra or {})}

@@ -7,6 +7,9 @@ from typing import Any
 
 import numpy as np
 
+from plant_emulator.road import RoadProfile
+from tools.analysis.metrics import limit_on_road_m
+
 TRACKING_MIN_SPEED_MPS = 1.0  # slip tracking is judged down to this speed (the paper's Fig. 5 claim)
 SETTLE_TOLERANCE = 0.005  # a target counts as settled once |slip - target| <= this
 
@@ -23,10 +26,11 @@ def reaching(t: np.ndarray, s: np.ndarray, phi: float, i0: int, i1: int) -> int 
     return int(i0 + hit[0]) if hit.size else None
 
 
-def summarise(cols: dict[str, np.ndarray], *, period_s: float, phi: float, mu_p: float, g: float,
+def summarise(cols: dict[str, np.ndarray], *, period_s: float, phi: float, road: RoadProfile, g: float,
               T_max: float, stopped: bool, drag_per_mass: float = 0.0) -> dict[str, Any]:  # fmt: skip
     """Stop time and distance, deceleration, slip tracking, reaching, saturation, and the
-    physical limit v0^2 / (2 mu_p g) with the ratio to it."""
+    physical limit on the road's profile, v0^2 / (2 mu_p g) on a uniform one, with the
+    ratio to it."""
     t, v = cols["t_s"], cols["v_mps"]
     slip, target, s = cols["slip"], cols["slip_target"], cols["s"]
     end_t = float(t[-1] + period_s)
@@ -51,10 +55,10 @@ def summarise(cols: dict[str, np.ndarray], *, period_s: float, phi: float, mu_p:
             tracked[settled:b] = True
     tracked &= v >= TRACKING_MIN_SPEED_MPS
     err = np.abs(slip - target)[tracked]
-    limit = v0 * v0 / (2.0 * mu_p * g)
-    # With drag c = C_v / M_v: dv/dx = -(mu g + c v^2) / v integrates to ln(1 + c v0^2 / (mu g)) / (2 c).
-    c = drag_per_mass
-    limit_drag = math.log1p(c * v0 * v0 / (mu_p * g)) / (2.0 * c) if c > 0 else limit
+    # With drag c = C_v / M_v on a uniform road: ln(1 + c v0^2 / (mu g)) / (2 c); piece by
+    # piece where the road's peak changes (an icy patch, an adhesion jump).
+    limit = limit_on_road_m(v0, road, g, 0.0)
+    limit_drag = limit_on_road_m(v0, road, g, drag_per_mass)
     active = cols["mode"] == 1 if "mode" in cols else np.ones(len(t), dtype=bool)
     sat = (cols["brake_torque_cmd_nm"] >= T_max - 1e-9) & active  # the controller asked for all there is
     return {
@@ -79,7 +83,7 @@ def summarise(cols: dict[str, np.ndarray], *, period_s: float, phi: float, mu_p:
         "stop_distance_ratio": (end_dist / limit) if stopped and limit > 0 else None,
         "physical_limit_with_drag_m": limit_drag,
         "stop_distance_ratio_with_drag": (end_dist / limit_drag) if stopped else None,
-        "mu_p_road": mu_p,
+        "mu_p_road": road.mu_peak,
     }
 
 

@@ -18,6 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from plant_emulator.road import RoadProfile
 from tools.analysis import metrics as catalogue
 from tools.analysis.summary import summarise
 
@@ -38,12 +39,17 @@ class RunInfo:
     T_max: float
     phi: float
     catalogue_test: str | None = None  # the catalogue test this run is, if any
+    road: RoadProfile | None = None  # the road's profile (None: uniform at mu_p)
     cache: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def profile(self) -> RoadProfile:
+        return self.road if self.road is not None else RoadProfile(self.mu_p)
 
     def summary(self, cols: Columns) -> dict[str, Any]:
         """``summarise``'s figures of this run, computed once."""
         if "summary" not in self.cache:
-            self.cache["summary"] = summarise(cols, period_s=self.period_s, phi=self.phi, mu_p=self.mu_p, g=self.g,
+            self.cache["summary"] = summarise(cols, period_s=self.period_s, phi=self.phi, road=self.profile, g=self.g,
                                               T_max=self.T_max, stopped=self.stopped,
                                               drag_per_mass=self.drag_per_mass)  # fmt: skip
         return self.cache["summary"]
@@ -87,22 +93,25 @@ def slip_rms(cols: Columns, info: RunInfo) -> float:
 
 
 def epsilon(cols: Columns, info: RunInfo) -> float:
-    """Adhesion utilisation z_AL / k_M (R13-H Annex 6), k_M the road's peak: defined for a run
-    that brakes through 45 -> 15 km/h, as the catalogue's adhesion-utilisation tests do (from
-    55 km/h); NaN for others."""
-    return catalogue.adhesion_utilisation(cols, info.g, info.mu_p)
+    """Adhesion utilisation z_AL / k_M (R13-H Annex 6), k_M the road's peak over the braking
+    from 45 to 15 km/h: defined for a run that brakes through 45 -> 15 km/h on one peak, as
+    the catalogue's adhesion-utilisation tests do (from 55 km/h); NaN for others (a road
+    whose peak changes in that stretch has no one k_M)."""
+    return catalogue.adhesion_utilisation(cols, info.g, catalogue.road_peak_over(cols, info.profile))
 
 
 METRICS: dict[str, Metric] = {m.name: m for m in (
     Metric("stopped", stopped, "1", "low", "1 if the car ended below the stop speed, 0 if the end time came first"),
     Metric("stop_distance_m", stop_distance_m, "m", "high", "distance to the stop (NaN when not stopped)"),
     Metric("stop_ratio", stop_ratio, "1", "high",
-           "stop distance over the physical limit with drag, ln(1 + c v0^2 / (mu_p g)) / (2 c), c = C_v / M_v"),
+           "stop distance over the physical limit with drag on the road's profile, ln(1 + c v0^2 / (mu_p g)) / (2 c) "
+           "on a uniform road, c = C_v / M_v"),
     Metric("max_lock_s_above_15kmh", max_lock_s_above_15kmh, "s", "high",
            f"longest wheel lock (slip <= {LOCK_SLIP}) while v > 15 km/h"),
     Metric("slip_rms", slip_rms, "1", "high", "RMS of slip - slip_target while the ABS is active (mode 1)"),
     Metric("epsilon", epsilon, "1", "low",
-           "adhesion utilisation z_AL / k_M (R13-H Annex 6): the braking rate from 45 to 15 km/h over the road's peak"),
+           "adhesion utilisation z_AL / k_M (R13-H Annex 6): the braking rate from 45 to 15 km/h over the road's "
+           "peak there"),
 )}  # fmt: skip
 
 

@@ -12,7 +12,6 @@ envelope's peak slip, lambda_p 0.06 and 0.30.
 
 from __future__ import annotations
 
-import math
 import sys
 
 from scenarios.overrides import load_with
@@ -49,22 +48,6 @@ SURFACE_TYRES: dict[str, dict[str, object] | None] = {
 SURFACES = tuple(SURFACE_TYRES)
 
 
-def limit_jump_m(v0: float, mu0: float, mu1: float, t_jump: float, g: float, c: float) -> float:
-    """The shortest stop with drag (c = C_v / M_v) when the road's peak is mu0 until t_jump
-    and mu1 after it: M dv/dt = -(mu M g + C_v v^2) gives v(t) = sqrt(a/c) tan(atan(v0
-    sqrt(c/a)) - sqrt(a c) t), a = mu g, and the distance from v0 to v1
-    ln((a + c v0^2) / (a + c v1^2)) / (2 c)."""
-    a0, a1 = mu0 * g, mu1 * g
-    if c <= 0.0:
-        v1 = v0 - a0 * t_jump
-        return v0 * v0 / (2 * a0) if v1 <= 0.0 else (v0 * v0 - v1 * v1) / (2 * a0) + v1 * v1 / (2 * a1)
-    th = math.atan(v0 * math.sqrt(c / a0)) - math.sqrt(a0 * c) * t_jump
-    if th <= 0.0:
-        return math.log(1.0 + c * v0 * v0 / a0) / (2 * c)
-    v1 = math.sqrt(a0 / c) * math.tan(th)
-    return math.log((a0 + c * v0 * v0) / (a0 + c * v1 * v1)) / (2 * c) + math.log(1.0 + c * v1 * v1 / a1) / (2 * c)
-
-
 def document(surface: str, sets: tuple[str, ...]) -> Document:
     """The corner's scenario: the surface's built-in one (or dry's with the paper's curve on a
     0.8 road), the sliding observer, the ECU at nominal calibration, and ``sets``."""
@@ -84,11 +67,7 @@ def corner(surface: str, sets: tuple[str, ...]) -> tuple[bool, float, float]:
     run = simulate(document(surface, sets), quantiser=bus_quantiser())
     c, cfg = run.columns, run.plant_cfg
     veh = cfg.vehicle
-    jumps = cfg.road.segments
-    if jumps:
-        limit = limit_jump_m(cfg.v0_mps, cfg.road.mu_peak, jumps[0].mu_peak, jumps[0].start, veh.g, veh.C_v / veh.M_v)
-    else:
-        limit = metrics.limit_with_drag_m(cfg.v0_mps, cfg.road.mu_peak, veh.g, veh.C_v, veh.M_v)
+    limit = metrics.limit_on_road_m(cfg.v0_mps, cfg.road, veh.g, veh.C_v / veh.M_v)
     return run.stopped, metrics.max_lock_s(c), metrics.stop_ratio(c, limit)
 
 
