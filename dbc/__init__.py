@@ -4,7 +4,7 @@ Both nodes (``ecu`` and ``plant_emulator``) import this package and never each o
 See ``dbc/README.md`` for the message table, the E2E data IDs and the rejection rules.
 """
 
-from .bus import BusOpenError, kernel_isotp, open_bus, settle_heap
+from .bus import BusOpenError, kernel_isotp, open_bus, run_signal_handlers, settle_heap
 from .rawcan import ERROR, EXTENDED, FD, REMOTE, CanFrame, FrameIO, frame_of, message_of
 from .sequence import SEQ_MODULO, seq_step, unwrap
 from .record import Column, RowRecorder, read_record
@@ -65,6 +65,7 @@ __all__ = [
     "read_record",
     "kernel_isotp",
     "open_bus",
+    "run_signal_handlers",
     "settle_heap",
     "DBC_PATH",
     "MESSAGE_TYPES",

@@ -3,6 +3,7 @@ and the node process's heap made ready for its loop."""
 
 from __future__ import annotations
 
+import ctypes
 import gc
 import socket
 import struct
@@ -49,6 +50,24 @@ def open_bus(interface: str | None = None, channel: str | None = None, *, refuse
             raise
         where = f"{interface or '(python-can config)'} {channel or ''}".strip()
         raise BusOpenError(f"cannot open the bus {where}: {type(exc).__name__}") from None
+
+
+# CPython runs a Python signal handler only from the interpreter's loop, or where a C call
+# asks (a poll interrupted by the signal does). The ECU's loop is compiled (mypyc) and on
+# the raw socket calls only compiled code and C, so a SIGINT that lands while it computes,
+# not blocked in a poll, stays pending for as long as the loop meets no bytecode (mypyc
+# issue 579: an ECU once ignored Ctrl-C for 120 s in the guest). The C API's own check,
+# through ctypes: no library exposes it.
+_check_signals = ctypes.pythonapi.PyErr_CheckSignals
+_check_signals.argtypes = ()
+_check_signals.restype = ctypes.c_int
+
+
+def run_signal_handlers() -> None:
+    """Run the handlers of signals that came while a compiled loop computed (the ECU's shell
+    calls this on its idle wake-ups and every few dozen batches); a handler's exception
+    propagates."""
+    _check_signals()
 
 
 def settle_heap() -> None:

@@ -29,6 +29,7 @@ from .bus_node import EcuNode
 from .diag_board import DiagBoard
 
 DRAIN_MAX = 256  # frames read in one go; a backlog longer than that is taken in several
+SIGNAL_BATCHES = 64  # a busy loop runs pending signal handlers this often (dbc.run_signal_handlers)
 
 
 class EcuShell:
@@ -71,6 +72,7 @@ class EcuShell:
         # One clock for the loop and the node (inside the TCG guest, HPET, a read costs 6 us).
         clock = time.perf_counter
         last_s = idle_since = clock()
+        batches = 0
         while not node.stop_requested:
             f = io.recv(max(0.0, last_s + timeout_s - clock()))
             now = clock()
@@ -80,7 +82,12 @@ class EcuShell:
                     batch.append(g)
                 self.handle(batch, now)
                 last_s = idle_since = now
-            elif now - last_s >= timeout_s:
+                batches += 1
+                if batches % SIGNAL_BATCHES == 0:
+                    dbc.run_signal_handlers()
+                continue
+            dbc.run_signal_handlers()  # a Ctrl-C that came while the compiled loop computed
+            if now - last_s >= timeout_s:
                 io.send_all(node.timeout(now))
                 if board is not None:
                     board.publish_node(node)

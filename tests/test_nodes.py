@@ -294,3 +294,50 @@ def test_a_node_freezes_its_start_up_heap_before_its_loop(main, argv, status, mo
         assert frozen and frozen[0] > 10_000 and gc.isenabled()
     finally:
         gc.unfreeze()
+
+
+# A signal that lands while the compiled (mypyc) ECU loop computes, not blocked in a poll:
+# CPython runs its Python handler only from the interpreter's loop, which compiled code
+# never enters (an ECU in the guest once ignored the bench's Ctrl-C for 120 s; before the
+# fix this child ran on until killed). The child runs the ECU's shell over the raw-socket
+# path (``FrameIO`` on a socketpair, a thread draining the far end) and trips SIGINT from a
+# thread with ``_thread.interrupt_main``, which sets the signal's flag as CPython's C
+# handler does but interrupts no poll: what a signal that lands between two polls leaves
+# behind. In a child process, since a loop that ignores it runs on for good.
+_SIGNAL_CHILD = """
+import _thread, signal, socket, threading, time
+import can
+from dbc import FrameIO
+from ecu.bus_node import EcuNode
+from ecu.config import ecu_config
+from ecu.shell import EcuShell
+from scenarios.reader import load
+
+def drain(sock):
+    while True:
+        sock.recv(100)
+
+node = EcuNode(ecu_config(load("paper-fig5")))
+bus = can.Bus(interface="virtual", channel="signal")
+shell = EcuShell(node, bus)
+near, far = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+shell.io = FrameIO(bus, sock=near)
+threading.Thread(target=drain, args=(far,), daemon=True).start()
+signal.signal(signal.SIGINT, lambda signum, frame: setattr(node, "stop_requested", True))
+threading.Timer(0.1, _thread.interrupt_main, (signal.SIGINT,)).start()
+t0 = time.monotonic()
+shell.run()
+print(f"{time.monotonic() - t0:.3f}")
+"""
+
+
+def test_a_signal_that_lands_while_the_compiled_ecu_loop_computes_still_stops_it():
+    import subprocess
+    import sys
+
+    try:
+        out = subprocess.run([sys.executable, "-c", _SIGNAL_CHILD], capture_output=True, text=True, timeout=20.0,
+                             check=True)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        pytest.fail("the ECU's loop ignored a signal that came while it computed (killed after 20 s)")
+    assert float(out.stdout.split()[-1]) < 2.0
