@@ -13,6 +13,7 @@ import pytest
 from tools.cli import main
 from tools.cli.sweep import envelope_path
 from tools.sweep import execute as ex
+from plant_emulator.road import RoadProfile
 from tools.analysis.metrics import limit_on_road_m
 from tools.sweep.metrics import METRICS, RunInfo, evaluate, max_lock_s_above_15kmh, slip_rms
 from tools.sweep.results import RESULTS
@@ -196,7 +197,7 @@ def test_the_envelope_spec_loads_and_expands():
 
 
 def info(period_s: float = 0.01) -> RunInfo:
-    return RunInfo(stopped=True, period_s=period_s, mu_p=0.8, g=9.81, drag_per_mass=0.0, T_max=2500.0, phi=0.02)
+    return RunInfo(stopped=True, period_s=period_s, road=RoadProfile(0.8), g=9.81, drag_per_mass=0.0, T_max=2500.0, phi=0.02)
 
 
 def test_a_jump_draws_stop_ratio_and_epsilon_are_against_the_road_it_braked_on():
@@ -209,7 +210,7 @@ def test_a_jump_draws_stop_ratio_and_epsilon_are_against_the_road_it_braked_on()
     cols, info = ex.simulate_run(Run(0, "smc", 0, 0, 1, (), sets).document(spec.base), "offline", 1)
     values = evaluate(("stopped", "stop_distance_m", "stop_ratio", "epsilon"), cols, info)
     assert values["stopped"] == 1.0
-    limit = limit_on_road_m(25.0, info.profile, 9.81, info.drag_per_mass)
+    limit = limit_on_road_m(25.0, info.road, 9.81, info.drag_per_mass)
     assert values["stop_ratio"] == pytest.approx(values["stop_distance_m"] / limit)
     assert 1.0 < values["stop_ratio"] < 1.3
     assert 0.9 < values["epsilon"] < 1.05  # over the 0.2 road's peak (drag adds ~1 %), not dry's 1.17 (0.17)

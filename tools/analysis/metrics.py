@@ -37,13 +37,10 @@ def stop_distance_m(trace: dict[str, np.ndarray]) -> float:
 
 
 def limit_with_drag_m(v0_mps: float, mu_peak: float, g: float, C_v: float, M_v: float) -> float:
-    """The shortest stop from v0 at the road's peak adhesion with wind drag F = C_v v^2:
-    M dv/dt = -(mu M g + C_v v^2) integrates to ln(1 + c v0^2 / (mu g)) / (2 c), c = C_v / M_v;
-    v0^2 / (2 mu g) without drag."""
-    c = C_v / M_v
-    if c <= 0.0:
-        return v0_mps * v0_mps / (2.0 * mu_peak * g)
-    return math.log(1.0 + c * v0_mps * v0_mps / (mu_peak * g)) / (2.0 * c)
+    """The shortest stop from v0 at a uniform road's peak adhesion with wind drag F = C_v v^2:
+    ln(1 + c v0^2 / (mu g)) / (2 c), c = C_v / M_v; v0^2 / (2 mu g) without drag
+    (``limit_on_road_m`` on a road without patches)."""
+    return limit_on_road_m(v0_mps, RoadProfile(mu_peak), g, C_v / M_v)
 
 
 def _piece_in_time(v: float, a: float, c: float, dt: float) -> tuple[float, float]:
@@ -79,8 +76,7 @@ def limit_on_road_m(v0_mps: float, road: RoadProfile, g: float, drag_per_mass: f
     adhesion changes with time or distance (``RoadProfile``): the car at each instant
     braking at the peak of the road under it, M dv/dt = -(mu(t or x) M g + C_v v^2), solved
     in closed form piece by piece between the profile's edges. A road whose last piece
-    has no adhesion gives inf. Uniform: ``limit_with_drag_m``. Written by hand: it is the
-    two closed forms above between the edges; an ODE solver would only approximate them."""
+    has no adhesion gives inf. Written by hand: it is the two closed forms above between the edges; an ODE solver would only approximate them."""
     edges = sorted({e for seg in road.segments for e in (seg.start, seg.end) if 0.0 < e < math.inf})
     piece = _piece_in_time if road.by == "time" else _piece_in_distance
     v, x, lo = v0_mps, 0.0, 0.0

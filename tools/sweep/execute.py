@@ -60,10 +60,10 @@ def simulate_run(doc: Document, mode: str, seed: int) -> tuple[dict[str, Any], R
         off = simulate(doc, quantiser=bus_quantiser(), seed=seed)
         pcfg, ecfg, cols, stopped = off.plant_cfg, off.ecu_cfg, off.columns, off.stopped
     ctrl = getattr(ecfg.core.controller, "p", None)
-    info = RunInfo(stopped=stopped, period_s=pcfg.period_s, mu_p=pcfg.road.mu_peak, g=pcfg.vehicle.g,
+    info = RunInfo(stopped=stopped, period_s=pcfg.period_s, road=pcfg.road, g=pcfg.vehicle.g,
                    drag_per_mass=pcfg.vehicle.C_v / pcfg.vehicle.M_v,
                    T_max=min(getattr(ctrl, "T_max", pcfg.actuator.T_max), pcfg.actuator.T_max),
-                   phi=getattr(ctrl, "phi", 0.02), road=pcfg.road)  # fmt: skip
+                   phi=getattr(ctrl, "phi", 0.02))  # fmt: skip
     return cols, info
 
 

@@ -33,23 +33,18 @@ class RunInfo:
 
     stopped: bool  # ended below the stop speed, not at the end time
     period_s: float
-    mu_p: float  # the road's base peak adhesion
+    road: RoadProfile  # the road's peak adhesion, by time or distance
     g: float
     drag_per_mass: float  # C_v / M_v [1/m]
     T_max: float
     phi: float
     catalogue_test: str | None = None  # the catalogue test this run is, if any
-    road: RoadProfile | None = None  # the road's profile (None: uniform at mu_p)
     cache: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def profile(self) -> RoadProfile:
-        return self.road if self.road is not None else RoadProfile(self.mu_p)
 
     def summary(self, cols: Columns) -> dict[str, Any]:
         """``summarise``'s figures of this run, computed once."""
         if "summary" not in self.cache:
-            self.cache["summary"] = summarise(cols, period_s=self.period_s, phi=self.phi, road=self.profile, g=self.g,
+            self.cache["summary"] = summarise(cols, period_s=self.period_s, phi=self.phi, road=self.road, g=self.g,
                                               T_max=self.T_max, stopped=self.stopped,
                                               drag_per_mass=self.drag_per_mass)  # fmt: skip
         return self.cache["summary"]
@@ -97,7 +92,7 @@ def epsilon(cols: Columns, info: RunInfo) -> float:
     from 45 to 15 km/h: defined for a run that brakes through 45 -> 15 km/h on one peak, as
     the catalogue's adhesion-utilisation tests do (from 55 km/h); NaN for others (a road
     whose peak changes in that stretch has no one k_M)."""
-    return catalogue.adhesion_utilisation(cols, info.g, catalogue.road_peak_over(cols, info.profile))
+    return catalogue.adhesion_utilisation(cols, info.g, catalogue.road_peak_over(cols, info.road))
 
 
 METRICS: dict[str, Metric] = {m.name: m for m in (

@@ -90,7 +90,7 @@ def _rise(trace: Trace, cfg: PlantConfig) -> Verdict:
 
 def _stop(trace: Trace, cfg: PlantConfig) -> Verdict:
     veh = cfg.vehicle
-    limit = metrics.limit_with_drag_m(cfg.v0_mps, cfg.road.mu_peak, veh.g, veh.C_v, veh.M_v)
+    limit = metrics.limit_on_road_m(cfg.v0_mps, cfg.road, veh.g, veh.C_v / veh.M_v)  # a --set patch counts
     ratio = metrics.stop_ratio(trace, limit)
     ok = ratio <= STOP_RATIO_MAX and metrics.stopped(trace, 0.5)
     return Verdict(ratio, STOP_RATIO_MAX, "x limit", bool(ok))
