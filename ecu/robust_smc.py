@@ -184,7 +184,7 @@ class RobustSmcParams:
     search_start_s: float = 0.1
     search_step_s: float = 0.08
     search_delta: float = 0.02
-    search_first: float = 0.01
+    search_first: float = 0.02  # 0.01 read the first slope over half the slip (docs/MODEL.md, section 2.9)
     search_first_again: float = 0.01
     search_thr_rel: float = 0.5
     search_df_abs: float = 0.004

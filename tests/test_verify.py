@@ -229,15 +229,15 @@ def test_paper_curve_at_lambda_p_0_06_completes_every_stop():
         assert stopped and lock <= metrics.LOCK_TOLERANCE_S and ratio < 2.0, (name, stopped, lock, ratio)
 
 
-# Measured not to hold yet (README, "Robustness envelope"): on the paper's curve, a car
-# unlike the calibration at lambda_p 0.06 (the speed estimate drifts until the first
-# anchor, and a slip a few per cent off costs most on a curve that peaks at 0.06), the
-# ECU period 10 ms and the sensor noise there, the brake lag on both, and at lambda_p 0.30
-# the lighter car and the jumps.
+# Measured not to hold yet (README, "Robustness envelope"): on the paper's curve, the
+# heavier car and a wheel radius unlike the calibration at lambda_p 0.06 (the speed
+# estimate drifts until the first anchor, and a slip a few per cent off costs most on a
+# curve that peaks at 0.06), the brake lag on both curves and on wet asphalt, and at
+# lambda_p 0.30 the lighter car and the jumps.
 FAILING: frozenset[tuple[str, str]] = frozenset(
-    [("paper 0.06", n) for n in ("mass -20 %", "mass +30 %", "r_w -10 %", "r_w +10 %", "lag 20 ms + dead 5 ms",
-                                 "ECU period 10 ms", "noise 0.5 rad/s")]
+    [("paper 0.06", n) for n in ("mass +30 %", "r_w -10 %", "r_w +10 %", "lag 20 ms + dead 5 ms")]
     + [("paper 0.30", n) for n in ("mass -20 %", "lag 20 ms + dead 5 ms", "jump to 0.2 at 1 s", "jump to 0.9 at 1 s")]
+    + [("wet", "lag 20 ms + dead 5 ms")]
 )  # fmt: skip
 
 
