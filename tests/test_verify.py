@@ -93,8 +93,8 @@ def test_metrics_on_a_made_up_trace():
           "mode": np.ones_like(t), "slip_target": np.full_like(t, -0.1)}  # fmt: skip
     assert metrics.max_lock_s(tr) == pytest.approx(0.3, abs=0.002)
     assert metrics.braking_rate_z(tr, 9.81) == pytest.approx(8.0 / 9.81, rel=1e-3)
-    assert metrics.limit_with_drag_m(20.0, 0.8, 9.81, 0.0, 1500.0) == pytest.approx(400 / (2 * 0.8 * 9.81))
-    assert metrics.limit_with_drag_m(20.0, 0.8, 9.81, 0.4, 1500.0) < 400 / (2 * 0.8 * 9.81)
+    assert metrics.limit_on_road_m(20.0, RoadProfile(0.8), 9.81, 0.0) == pytest.approx(400 / (2 * 0.8 * 9.81))
+    assert metrics.limit_on_road_m(20.0, RoadProfile(0.8), 9.81, 0.4 / 1500.0) < 400 / (2 * 0.8 * 9.81)
 
 
 def _integrated_stop_m(v0: float, road: RoadProfile, c: float, dt: float = 2e-5) -> float:
@@ -122,8 +122,9 @@ def test_the_limit_on_a_changing_road_is_the_integrated_motion(road, c):
 
 def test_the_limit_on_a_uniform_road_is_the_closed_form_and_no_adhesion_never_stops():
     c = 0.4 / 1500
+    # M dv/dx = -(mu M g + C_v v^2) / v integrates to ln(1 + c v0^2 / (mu g)) / (2 c).
     assert metrics.limit_on_road_m(25.0, RoadProfile(0.8), 9.81, c) == pytest.approx(
-        metrics.limit_with_drag_m(25.0, 0.8, 9.81, 0.4, 1500.0), rel=1e-12)
+        math.log1p(c * 25.0**2 / (0.8 * 9.81)) / (2 * c), rel=1e-12)
     frictionless = RoadProfile(0.8, "time", (RoadSegment(1.0, math.inf, 0.0),))
     assert metrics.limit_on_road_m(25.0, frictionless, 9.81, c) == math.inf
 

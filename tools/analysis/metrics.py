@@ -36,13 +36,6 @@ def stop_distance_m(trace: dict[str, np.ndarray]) -> float:
     return float(trace["distance_m"][-1])
 
 
-def limit_with_drag_m(v0_mps: float, mu_peak: float, g: float, C_v: float, M_v: float) -> float:
-    """The shortest stop from v0 at a uniform road's peak adhesion with wind drag F = C_v v^2:
-    ln(1 + c v0^2 / (mu g)) / (2 c), c = C_v / M_v; v0^2 / (2 mu g) without drag
-    (``limit_on_road_m`` on a road without patches)."""
-    return limit_on_road_m(v0_mps, RoadProfile(mu_peak), g, C_v / M_v)
-
-
 def _piece_in_time(v: float, a: float, c: float, dt: float) -> tuple[float, float]:
     """(speed, distance) after dt [s] of M dv/dt = -(M a + C_v v^2), a = mu g, c = C_v / M_v;
     speed 0 and the distance to rest when the car stops within dt (dt may be inf)."""
@@ -75,8 +68,10 @@ def limit_on_road_m(v0_mps: float, road: RoadProfile, g: float, drag_per_mass: f
     """The shortest stop from v0 with wind drag (c = C_v / M_v [1/m]) on a road whose peak
     adhesion changes with time or distance (``RoadProfile``): the car at each instant
     braking at the peak of the road under it, M dv/dt = -(mu(t or x) M g + C_v v^2), solved
-    in closed form piece by piece between the profile's edges. A road whose last piece
-    has no adhesion gives inf. Written by hand: it is the two closed forms above between the edges; an ODE solver would only approximate them."""
+    in closed form piece by piece between the profile's edges; on a uniform road
+    ln(1 + c v0^2 / (mu g)) / (2 c), v0^2 / (2 mu g) without drag. A road whose last piece
+    has no adhesion gives inf. Written by hand: it is the two closed forms above between
+    the edges; an ODE solver would only approximate them."""
     edges = sorted({e for seg in road.segments for e in (seg.start, seg.end) if 0.0 < e < math.inf})
     piece = _piece_in_time if road.by == "time" else _piece_in_distance
     v, x, lo = v0_mps, 0.0, 0.0
