@@ -18,9 +18,10 @@ braking system"). This module adds, around the sliding observer:
   road's rate b2N mu_p takes to rise by that much), x1_hat is set to the mean measured
   wheel speed over that plateau (the mean, not the maximum, so that sensor noise does not
   bias it), unless the plateau lies further below x1_hat than kappa_max could have drifted
-  (a wheel still spinning up slowly), or the wheel did not rise to it and it comes before
-  ``late_s`` into the release or below half of x1_hat (a brake slower than believed still
-  holding the wheel, a locked one at 0);
+  (a wheel still spinning up slowly), or it lies below half of x1_hat, or the wheel did
+  not rise to it and it comes before ``late_s`` into the release (a brake slower than
+  believed still holding the wheel, a locked one at 0, a tone wheel at a few rad/s whose
+  edges come tens of ms apart);
 * **learnt deceleration scale** kappa: x1_hat's decrease per period is kappa times the
   sliding observer's; at an anchor the drift of x1_hat as integrated since the last
   release that anchored (not x1_hat itself, which the lower bound pulls up with the wheel
@@ -181,14 +182,15 @@ class ReferenceSpeed:
             # road's rate, b2N mu_p, that would rise by less than tol: four times that
             # (22 ms on ice, the flat_s floor on dry). And a plateau far below x1_hat,
             # beyond what kappa_max could have drifted over D (and 3 % for offsets), is a
-            # wheel still spinning up slowly, not the car's speed. Nor is a plateau the wheel
-            # did not rise to from its lowest in the release, before late_s into it or below
-            # half of x1_hat: a brake slower than believed holds the wheel flat at its slip
-            # (a locked one at 0) until it lets go.
+            # wheel still spinning up slowly, not the car's speed. Nor is one below half of
+            # x1_hat, or one the wheel did not rise to from its lowest in the release before
+            # late_s into it: a brake slower than believed holds the wheel flat at its slip (a
+            # locked one at 0) until it lets go, and a wheel coming up from a lock under it
+            # reads flat at a few rad/s on a tone wheel whose edges come tens of ms apart.
             n_need = plateau_periods(self._n_flat, tol, self._b2N * inner.mu_p * p.period_s, 4.0)
             if (not anchored and n_flat >= n_need and n_rel >= self._n_min
                     and x1 - anchor <= (p.kappa_max - 1.0) * D + 0.03 * x1
-                    and (anchor - y_lo > tol or (n_rel >= self._n_late and anchor >= 0.5 * x1))):  # fmt: skip
+                    and anchor >= 0.5 * x1 and (anchor - y_lo > tol or n_rel >= self._n_late)):  # fmt: skip
                 anchored = True
                 # kappa is learnt from the release's last plateau against x1 as integrated
                 # since the last release that anchored, without this release's anchors and

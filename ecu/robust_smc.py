@@ -40,7 +40,9 @@ from leaving the brake off:
   window in which the slip came back by less than 0.01,
   and once before the speed estimate falls below ``confirm_speed_radps`` on a low road
   (where the ECU would hand the brake to the driver and a wrong estimate would lock the
-  wheel of a car still rolling). A release lasts at most ``max_release_s``.
+  wheel of a car still rolling). A release lasts at most ``max_release_s``, and, unless
+  the wheel levels off at the speed estimate, at least ``late_s`` (a brake slower than
+  believed still holds it).
 * **a torque floor** outside releases, below what ice takes: the brake is never off for
   long while the car rolls.
 * **a reaching boost** from short of the target at the rate the believed delay allows,
@@ -133,10 +135,12 @@ class RobustSmcParams:
     tau_f_s, flat_s, rise_tol_radps, rise_tol_rel: the plateau test on the wheel speed, as
     ``ecu.reference_speed``'s (flat_s and the factor 6 longer than the observer's, so the
     observer has anchored when the brake comes back); min_release_s, max_release_s: the
-    bounds of a release [s]; reach_boost: reach the target from short of it at the rate
-    the believed delay allows; road_tau_s: the road estimate reaches the target and the
-    equivalent control through this filter [s] (a brake slower than believed makes an
-    application look like a force jump for a few periods). The peak search (``search``,
+    bounds of a release [s]; late_s: a wheel that levels off below the speed estimate ends
+    the release only this far into it (a brake slower than believed holds the wheel flat
+    at its slip until it lets go) [s]; reach_boost: reach the target from short of it at
+    the rate the believed delay allows; road_tau_s: the road estimate reaches the target
+    and the equivalent control through this filter [s] (a brake slower than believed
+    makes an application look like a force jump for a few periods). The peak search (``search``,
     with ``probe`` only; module doc): search_start_s after the start or a probe [s];
     search_step_s one step [s]; search_delta, search_first, search_first_again,
     search_gain, search_delta_max the step sizes in slip [-], search_steady the slip
@@ -173,6 +177,7 @@ class RobustSmcParams:
     rise_tol_rel: float = 0.003
     min_release_s: float = 0.004
     max_release_s: float = 0.4
+    late_s: float = 0.06
     floor_mu: float = 0.03
     mu_tau_s: float = 0.2
     probe_gap_s: float = 0.5
@@ -345,6 +350,7 @@ class RobustSmc:
         self._n_flat = max(1, int(round(r.flat_s / T)))
         self._n_min = max(1, int(round(r.min_release_s / T)))
         self._n_max = max(self._n_min, int(round(r.max_release_s / T)))
+        self._n_late = max(1, int(round(r.late_s / T)))
         self._n_gap = max(1, int(round(r.probe_gap_s / T)))
         self._c = T / (T + r.mu_tau_s)
         self._n_floor = max(1, int(round(r.floor_probe_s / T)))
@@ -536,8 +542,13 @@ class RobustSmc:
             x2_top, n_flat = x2_f, 0
         n = st.n_rel + 1
         mu = mu_road if mu_road == mu_road else self.model.mu_p
-        # Longer than the observer's plateau (factor 4 there), so it has anchored by now.
+        # Longer than the observer's plateau (factor 4 there), so it has anchored by now. A
+        # wheel flat below the speed estimate may still be held by a brake slower than
+        # believed: not before late_s (an envelope draw, dry with 17 ms of unknown lag: a
+        # 15 ms release ended on the flat wheel, nothing anchored, and the speed estimate,
+        # 6 % high, drifted on to 12 % with the brake at its floor for 0.6 s).
         n_need = plateau_periods(self._n_flat, tol, self.model.b2N * mu * self.p.period_s, 6.0)
-        if (n > self._n_min and n_flat > n_need) or n > self._n_max:
+        free = x2_f >= x1 - tol or n >= self._n_late
+        if (n > self._n_min and n_flat > n_need and free) or n > self._n_max:
             return None  # the brake comes back this period
         return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f, 0, 0.0, st.mu_c)

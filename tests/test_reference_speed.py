@@ -10,7 +10,7 @@ import pytest
 from ecu.config import ecu_config
 from ecu.core import EcuState
 from ecu.reference_speed import ReferenceSpeedState
-from ecu.robust_smc import NO_FIT, fit_add
+from ecu.robust_smc import NO_FIT, RobustSmc, RobustSmcState, fit_add
 from tools.sim.offline import bus_quantiser, simulate
 from tools.verify.envelope import CORNERS, document
 
@@ -60,6 +60,49 @@ def test_a_wheel_that_never_spins_up_is_no_plateau():
     for _ in range(200):  # released, the wheel locked
         st, est = obs.step(st, 0.0, 0.0)
         assert est.x1 > 0.5 * before, est.x1
+
+
+def test_a_low_plateau_the_wheel_rose_to_is_no_anchor_either():
+    """A wheel that rose from a lock to a flat reading far below x1 (a brake slower than
+    believed still holding it, or a tone wheel at a few rad/s, whose edges come tens of ms
+    apart) is not at the car's speed: x1 must not be anchored there (an envelope draw, the
+    paper's curve at lambda_p 0.06 with 9 ms of unknown lag: x1 was set to 2.9 rad/s at 20
+    m/s, and the ECU handed the locked wheel to the driver for 2.2 s)."""
+    doc = document("dry", ())
+    obs = ecu_config(doc).core.observer
+    st = obs.initial(80.0, 80.0)
+    y = 80.0
+    for _ in range(2000):
+        y -= 0.03
+        st, _est = obs.step(st, y * 0.9, -1000.0)
+    before = st.x1
+    for _ in range(20):  # released, the wheel still locked
+        st, est = obs.step(st, 0.0, 0.0)
+    for _ in range(200):  # then read flat at 3 rad/s
+        st, est = obs.step(st, 3.0, 0.0)
+        assert est.x1 > 0.5 * before, est.x1
+
+
+def _release_periods(ctl: RobustSmc, x1: float, x2: float) -> int:
+    """The periods a release lasts with the wheel read flat at x2 and the estimate at x1."""
+    st = RobustSmcState(n_rel=1, x2_f=x2, x2_top=x2)
+    for n in range(1, 1000):
+        st, out = ctl.step(st, x1, x2, -0.1, mu_road=0.8)
+        if out.brake_torque_nm > 0.0:
+            return n
+    return 1000
+
+
+def test_a_release_outlasts_a_brake_slower_than_believed():
+    """A wheel read flat below the estimate may still be held by the brake (20 ms of lag the
+    ECU does not know): the release lasts late_s. Ended on the first flat stretch, as before,
+    it anchored nothing (an envelope draw, dry with 17 ms of unknown lag: a 15 ms release,
+    the estimate 6 % high drifted on to 12 %). A wheel flat at the estimate ends it early."""
+    ctl = ecu_config(document("dry", ())).core.controller
+    assert isinstance(ctl, RobustSmc)
+    late = round(ctl.r.late_s / ctl.p.period_s)
+    assert _release_periods(ctl, 50.0, 45.0) >= late - 1
+    assert _release_periods(ctl, 50.0, 50.0) < late / 2
 
 
 @pytest.mark.parametrize("lambda_p", [0.06, 0.17, 0.30])
