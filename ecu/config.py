@@ -127,6 +127,7 @@ def _controller(kind: str, c: Section, params: SlidingControllerParams, act: Act
         probe_drop=c.number("probe_drop", d.probe_drop, positive=True, max=0.9),
         # Confirm the speed before the hand-over to the driver (1 m/s, [ecu] min_active_speed).
         confirm_speed_radps=c.quantity("confirm_speed", "m/s", 2.5, min=0.0, max=50.0) / r_w,
+        hold_speed_radps=c.quantity("hold_speed", "m/s", 2.5, min=0.0, max=50.0) / r_w,
     )
     if kind == "smc":
         return RobustSmc(params, smc)
@@ -167,6 +168,9 @@ def ecu_config(doc: Document) -> EcuConfig:
         # A locked wheel's dark tone wheel (no edges) is released, not a drop-out; not for
         # "off", which passes the driver's demand whatever the wheel does (EcuParams.dark_s).
         dark_s=0.0 if kind == "off" else e.quantity("dark_wheel_time", "s", 0.2, min=0.0, max=1.0),
+        # The hand-over on the wheel's speed catches the SMC's floor holding a rolling car
+        # under an estimate drifted high; the baselines keep their published mode logic.
+        slow_s=0.5 if kind == "smc" else 0.0,
     )
     # 10 periods (10 ms at 1 ms): shorter than the E2E counter's 16-frame wrap, so a gap the
     # counter cannot see is always caught by the timeout.

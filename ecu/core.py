@@ -54,6 +54,15 @@ class EcuParams:
     # adhesion at full slip) needs about 0.1 s to turn one tooth of a 48-tooth wheel.
     dark_s: float = 0.2
     lock_ratio: float = 0.8
+    # A wheel read slower than min_active_speed for slow_s in a row (a stopped tone wheel
+    # counts) while the speed estimate is below slow_est_mps is a car that slow, with an
+    # estimate drifted high: the hand-over then comes on the wheel's speed, or the brake
+    # stays at the controller's floor while the car rolls on (an envelope draw: 0.6 m/s
+    # for 11 s, the estimate at 2.4 m/s). 0.5 s: a wheel released from a lock on the
+    # paper's curve at lambda_p 0.06 on a 0.2 road passes 1 m/s within 0.15 s. 0: off
+    # (the baselines: the floor that holds a rolling car is the SMC's).
+    slow_s: float = 0.5
+    slow_est_mps: float = 3.0
 
 
 class EcuInput:
@@ -93,7 +102,7 @@ class EcuInput:
 
 
 class EcuState:
-    __slots__ = ("k", "controller", "observer", "applied_nm", "estimate", "dark")
+    __slots__ = ("k", "controller", "observer", "applied_nm", "estimate", "dark", "slow")
 
     k: int  # periods handled; t = k * period
     controller: Any  # the controller's own state (ecu.controller)
@@ -101,6 +110,7 @@ class EcuState:
     applied_nm: float  # the request sent last period: the torque the observer assumes
     estimate: Estimate  # the last estimate, held while the sensor cannot be read
     dark: int  # periods in a row without tooth edges (sensor status DROPOUT)
+    slow: int  # periods in a row with the wheel read below min_active_speed
 
     def __init__(
         self,
@@ -110,6 +120,7 @@ class EcuState:
         applied_nm: float,
         estimate: Estimate,
         dark: int = 0,
+        slow: int = 0,
     ) -> None:
         self.k = k
         self.controller = controller
@@ -117,6 +128,7 @@ class EcuState:
         self.applied_nm = applied_nm
         self.estimate = estimate
         self.dark = dark
+        self.slow = slow
 
 
 class EcuOutput:
@@ -160,6 +172,8 @@ class EcuCore:
         self.controller = controller
         self.observer = observer
         self._n_dark = int(round(params.dark_s / params.period_s))
+        self._n_slow = max(1, int(round(params.slow_s / params.period_s))) if params.slow_s > 0.0 else 0
+        self._slow_radps = params.min_active_speed_mps / params.r_w
 
     def reads_dark_as_locked(self, st: EcuState) -> bool:
         """Whether a sample without tooth edges (sensor status DROPOUT) this period reads as a
@@ -195,19 +209,24 @@ class EcuCore:
         else:  # no wheel speed to trust: the model alone carries the estimate
             obs = self.observer.predict(st.observer, -st.applied_nm)
             est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
+        if locked or (inp.sensor_ok and inp.plausible):
+            slow = st.slow + 1 if locked or inp.omega_w_radps < self._slow_radps else 0
+        else:
+            slow = st.slow  # no reading: neither slow nor not
         lam_d = p.target.at(t)
         demand = inp.brake_demand_nm if inp.brake_demand_nm > 0.0 else 0.0
         mu_road = internals(obs)[3]  # the observer's road-peak estimate (NaN: none)
         ctrl, out = self.controller.step(st.controller, est.x1, est.x2, lam_d, 0.0, demand, mu_road)
         if inp.fallback or not (inp.sensor_ok or locked):
             mode, torque, ctrl = EcuMode.FALLBACK, demand, st.controller
-        elif demand < p.activation_demand_nm or est.x1 * p.r_w < p.min_active_speed_mps:
+        elif (demand < p.activation_demand_nm or est.x1 * p.r_w < p.min_active_speed_mps
+              or (0 < self._n_slow <= slow and est.x1 * p.r_w < p.slow_est_mps)):  # fmt: skip
             mode, torque, ctrl = EcuMode.PASSIVE, demand, self.controller.initial()
         else:
             # A locked wheel is released fully: its friction can be below a controller's floor.
             mode, torque = EcuMode.ABS_ACTIVE, 0.0 if locked else out.brake_torque_nm
         dark = st.dark + 1 if not inp.sensor_ok and (locked or st.dark) else 0
-        new = EcuState(st.k + 1, ctrl, obs, torque, est, dark)
+        new = EcuState(st.k + 1, ctrl, obs, torque, est, dark, slow)
         # The target the controller used (the SMC may choose its own from the road estimate).
         return new, EcuOutput(torque, mode, est, out.slip, lam_d if out.target != out.target else out.target, out.s, out.k, out.saturated)
 
@@ -218,4 +237,4 @@ class EcuCore:
         for _ in range(periods):
             obs = self.observer.predict(obs, -st.applied_nm)
         est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
-        return EcuState(st.k + periods, st.controller, obs, st.applied_nm, est, st.dark)
+        return EcuState(st.k + periods, st.controller, obs, st.applied_nm, est, st.dark, st.slow)

@@ -37,14 +37,20 @@ from leaving the brake off:
   ``probe_drop`` below the best seen since the slip settled (with the slip estimate held,
   a falling force means the true slip left the peak: the speed estimate drifted, or the
   road changed), when the torque floor has held the request up for a ``floor_probe_s``
-  window in which the slip came back by less than 0.01,
-  and once before the speed estimate falls below ``confirm_speed_radps`` on a low road
-  (where the ECU would hand the brake to the driver and a wrong estimate would lock the
-  wheel of a car still rolling). A release lasts at most ``max_release_s``, and, unless
-  the wheel levels off at the speed estimate, at least ``late_s`` (a brake slower than
-  believed still holds it).
+  window in which the slip came back by less than 0.01, and once before the speed estimate
+  falls below ``confirm_speed_radps`` (where the ECU holds the torque and then hands the
+  brake to the driver, and a wrong estimate would lock the wheel of a car still rolling;
+  on a road estimate below ``hold_below_mu``, or without the hold below
+  ``confirm_below_mu``). A release lasts at most ``max_release_s``, and,
+  unless the wheel levels off at the speed estimate, at least ``late_s`` (a brake slower
+  than believed still holds it).
 * **a torque floor** outside releases, below what ice takes: the brake is never off for
   long while the car rolls.
+* **a low-speed hold** below ``hold_speed_radps`` on a road estimate below
+  ``hold_below_mu``, once the probe below the confirmation speed has confirmed it: the torque that held the slip on target above it, constant (a
+  constant torque holds a constant tyre force on the curve's stable side whatever the
+  speed estimate, whose error in slip grows towards standstill); a wheel locking under it
+  is released and the hold cut (docs/MODEL.md, section 2.9).
 * **a reaching boost** from short of the target at the rate the believed delay allows,
   and the road estimate through a ``road_tau_s`` filter.
 * **a peak search of the slip target** (``search``): the table's target is right on
@@ -153,7 +159,14 @@ class RobustSmcParams:
     about three points count, the least that determine the curve); search_fit_up,
     search_fit_cap the target's range as fractions of the fit's lambda_p [-] (0.85-0.95:
     98.7-99.9 % of the paper curve's peak, with a margin on the stable side);
-    search_fit_spread the least spread of the points' slips that determines it [-]."""
+    search_fit_spread the least spread of the points' slips that determines it [-]. The
+    low-speed hold (with ``probe`` only): hold_speed_radps below it [rad/s] (0: off; at most
+    the confirmation speed, whose probe it waits for); hold_tau_s the mean of the request
+    it holds, over periods in the boundary layer above it [s]; hold_dump a wheel below
+    1 - hold_dump of the speed estimate is locking under the hold: released, and the hold
+    cut to hold_cut of its torque [-]; hold_below_mu: on a road estimate at or above this
+    neither the hold nor its probe (dry reads 1.17: the probe lengthened its stop,
+    and the slip law holds the slip there) [-]."""
 
     q: float = 40.0
     eps: float = 1.0
@@ -207,6 +220,11 @@ class RobustSmcParams:
     search_fit_up: float = 0.85
     search_fit_cap: float = 0.95
     search_fit_spread: float = 0.005
+    hold_speed_radps: float = 0.0
+    hold_tau_s: float = 0.3
+    hold_cut: float = 0.85
+    hold_dump: float = 0.7
+    hold_below_mu: float = 0.7
 
 
 # The peak search's fit of the paper's curve through its points (``fit_add``): the five
@@ -262,10 +280,10 @@ class RobustSmcState:
     exploration planned), a_s the slip error's running
     mean, x1_m the speed estimate at the step's middle [rad/s], l_sum the sum of |slip|
     since then; fit the fit of the paper's curve through the steps' points (``Fit``), kept
-    across probes."""
+    across probes; t_f the request the low-speed hold holds [N m] (0: none learnt yet)."""
 
     __slots__ = ("z", "n_rel", "n_ok", "mu_ref", "x2_f", "x2_top", "n_flat", "confirmed", "mu_f", "n_floor",
-                 "s_floor", "mu_c", "lam_s", "n_s", "f_a", "l_a", "d_s", "a_s", "x1_m", "l_sum", "fit")  # fmt: skip
+                 "s_floor", "mu_c", "lam_s", "n_s", "f_a", "l_a", "d_s", "a_s", "x1_m", "l_sum", "fit", "t_f")  # fmt: skip
 
     z: float
     n_rel: int
@@ -288,12 +306,13 @@ class RobustSmcState:
     x1_m: float
     l_sum: float
     fit: Fit
+    t_f: float
 
     def __init__(self, z: float = 0.0, n_rel: int = 0, n_ok: int = 0, mu_ref: float = 0.0, x2_f: float = 0.0,
                  x2_top: float = 0.0, n_flat: int = 0, confirmed: bool = False, mu_f: float = 0.0,
                  n_floor: int = 0, s_floor: float = 0.0, mu_c: float = 0.0, lam_s: float = 0.0, n_s: int = 0,
                  f_a: float = 0.0, l_a: float = 0.0, d_s: float = 0.0, a_s: float = 0.0, x1_m: float = 0.0,
-                 l_sum: float = 0.0, fit: Fit = NO_FIT) -> None:  # fmt: skip
+                 l_sum: float = 0.0, fit: Fit = NO_FIT, t_f: float = 0.0) -> None:  # fmt: skip
         self.z = z
         self.n_rel = n_rel
         self.n_ok = n_ok
@@ -315,13 +334,14 @@ class RobustSmcState:
         self.x1_m = x1_m
         self.l_sum = l_sum
         self.fit = fit
+        self.t_f = t_f
 
     def searched(self, lam_s: float, n_s: int, f_a: float, l_a: float, d_s: float, a_s: float, x1_m: float,
                  l_sum: float, fit: Fit) -> RobustSmcState:  # fmt: skip
         """This state with the peak search's fields replaced."""
         return RobustSmcState(self.z, self.n_rel, self.n_ok, self.mu_ref, self.x2_f, self.x2_top, self.n_flat,
                               self.confirmed, self.mu_f, self.n_floor, self.s_floor, self.mu_c, lam_s, n_s, f_a,
-                              l_a, d_s, a_s, x1_m, l_sum, fit)  # fmt: skip
+                              l_a, d_s, a_s, x1_m, l_sum, fit, self.t_f)  # fmt: skip
 
 
 class RobustSmc:
@@ -358,6 +378,7 @@ class RobustSmc:
         self._h = T / (T + r.search_osc_tau_s)
         self._n_sstart = max(1, int(round(r.search_start_s / T)))
         self._n_sstep = max(1, int(round(r.search_step_s / T)))
+        self._hf = T / (T + r.hold_tau_s)
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -404,11 +425,30 @@ class RobustSmc:
         mu_d = -m.mu(lam_d) * scale
         decel = m.b1N * mu_now + m.a1 * x1c * x1c  # -dx1/dt [rad/s^2]
         t_ff = (m.b2N * mu_d + (1.0 + lam_d) * decel) / m.b3
+        # Only once a probe below confirm_speed has confirmed the speed (a speed estimate
+        # drifted low would start the hold with the car still fast), and not on a high road.
+        holding = x1 < r.hold_speed_radps and st.t_f > 0.0 and st.confirmed and st.mu_f < r.hold_below_mu
         if r.probe:
-            probe = self._probe(st, x1, x2, s, mu_road)
+            probe = self._probe(st, x1, x2, s, mu_road, holding)
             if probe is not None:
                 probe = probe.searched(lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0, fit)
                 return probe, ControllerOutput(0.0, s, lam, self.q, False, False, lam_d)
+        if holding:
+            # Below hold_speed the torque that held the slip on target above it, constant:
+            # a constant torque holds a constant tyre force on the curve's stable side
+            # whatever the speed estimate, whose error in slip grows towards standstill.
+            if lam < -r.hold_dump:
+                # The wheel locks under it: release (the probe's, which re-anchors the
+                # speed estimate) and hold hold_cut of it after.
+                rel = RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, st.confirmed, st.mu_f, 0, 0.0, mu_c,
+                                     lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0, fit, r.hold_cut * st.t_f)  # fmt: skip
+                return rel, ControllerOutput(0.0, s, lam, self.q, False, False, lam_d)
+            floor = m.b2N * r.floor_mu / m.b3
+            brake = st.t_f if st.t_f > floor else floor
+            brake = brake if brake < lim else lim
+            new = RobustSmcState(st.z, 0, st.n_ok + 1, st.mu_ref, x2, x2, 0, st.confirmed, st.mu_f, 0, 0.0, mu_c,
+                                 lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit, st.t_f)  # fmt: skip
+            return new, ControllerOutput(brake, s, lam, self.q, False, brake >= lim, lam_d)
         sw = s / r.phi if -r.phi < s < r.phi else (1.0 if s > 0.0 else -1.0)
         gain = x1c / m.b3
         brake = t_ff + gain * (self.q * s + r.eps * sw) + st.z
@@ -431,8 +471,13 @@ class RobustSmc:
             mu_f = mu_road if st.n_ok < self._n_settle else mu_f + self._c * (mu_road - mu_f)
         if st.n_ok >= self._n_settle and -r.phi < s < r.phi and mu_f > mu_ref:
             mu_ref = mu_f
-        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, st.confirmed, mu_f, n_floor, s_floor, mu_c,
-                             lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit)  # fmt: skip
+        t_f = st.t_f
+        if x1 >= r.hold_speed_radps > 0.0 and st.n_ok >= self._n_sstart and -r.phi < s < r.phi:
+            t_f = brake if t_f == 0.0 else t_f + self._hf * (brake - t_f)  # on target, for the hold
+        # A confirmation that found the car faster than confirm_speed is made again below it.
+        confirmed = st.confirmed and x1 < r.confirm_speed_radps
+        new = RobustSmcState(z, 0, st.n_ok + 1, mu_ref, x2, x2, 0, confirmed, mu_f, n_floor, s_floor, mu_c,
+                             lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit, t_f)  # fmt: skip
         return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
 
     def _search(self, st: RobustSmcState, x1: float, lam: float,
@@ -512,7 +557,8 @@ class RobustSmc:
         lo, hi = self.r.search_min, self.r.search_max
         return lo if lam_s < lo else (hi if lam_s > hi else lam_s)
 
-    def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float) -> RobustSmcState | None:
+    def _probe(self, st: RobustSmcState, x1: float, x2: float, s: float, mu_road: float,
+               holding: bool = False) -> RobustSmcState | None:  # fmt: skip
         """The release's state while the brake is to be off this period, else None."""
         r = self.r
         confirmed = st.confirmed
@@ -525,15 +571,18 @@ class RobustSmc:
             # Only on a low road: on a high one a speed estimate drifted low deepens the slip
             # past the peak, where the force falls and the fall test sees it; ice's and
             # snow's curves are flat there.
-            low = not confirmed and x1 < r.confirm_speed_radps and st.mu_f < r.confirm_below_mu
+            low = (not confirmed and x1 < r.confirm_speed_radps
+                   and (st.mu_f < r.confirm_below_mu or (r.hold_speed_radps > 0.0 and st.mu_f < r.hold_below_mu)))  # fmt: skip
             # Held up by the floor for a whole window in which the slip came back by less than
             # 0.01: a stretch of progress then a stall (a speed estimate drifted high reads a
             # rolling wheel as deep slip) is stuck too.
             stuck = st.n_floor >= self._n_floor and st.n_floor % self._n_floor == 0 and s <= st.s_floor + 0.01
+            if holding:
+                drop = stuck = False  # the held torque does not follow the road estimate
             if not (drop or low or stuck):
                 return None
             confirmed = confirmed or low
-            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f, 0, 0.0, st.mu_c)
+            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f, 0, 0.0, st.mu_c, t_f=st.t_f)
         # In a release: the wheel spins up to the car's speed; end once it levels off.
         x2_f = st.x2_f + self._a * (x2 - st.x2_f)
         x2_top, n_flat = st.x2_top, st.n_flat + 1
@@ -551,4 +600,4 @@ class RobustSmc:
         free = x2_f >= x1 - tol or n >= self._n_late
         if (n > self._n_min and n_flat > n_need and free) or n > self._n_max:
             return None  # the brake comes back this period
-        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f, 0, 0.0, st.mu_c)
+        return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f, 0, 0.0, st.mu_c, t_f=st.t_f)

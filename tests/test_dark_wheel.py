@@ -76,11 +76,15 @@ def test_a_wheel_that_goes_dark_just_after_the_ecus_own_release_is_locked_too():
 # from a lock at 2.5 m/s with 2 % of adhesion at full slip, turned less than a tooth in
 # 100 ms: the ECU fell back, the driver's demand held it locked at 0.024 g, and the car
 # did not stop within 15 s. 866: 2 ms period, 16 ms lag; 224: 1 ms period, 12 ms lag.
+# Compared without the SMC's torque hold below 2.5 m/s, which saves both with 100 ms too
+# (tests/test_low_speed.py): the window is what is tested here.
 @pytest.mark.parametrize("run_id", [866, 224])
 def test_a_slow_spin_up_out_of_a_lock_gets_the_200_ms_window_and_the_car_stops(run_id):
     doc, seed = _draw(run_id)
     assert simulate(doc, quantiser=bus_quantiser(), seed=seed).stopped
-    assert not simulate(_with(doc, 'ecu.dark_wheel_time="0.1 s"'), quantiser=bus_quantiser(), seed=seed).stopped
+    no_hold = _with(doc, 'controller.hold_speed="0 m/s"')
+    assert simulate(no_hold, quantiser=bus_quantiser(), seed=seed).stopped
+    assert not simulate(_with(no_hold, 'ecu.dark_wheel_time="0.1 s"'), quantiser=bus_quantiser(), seed=seed).stopped
 
 
 @pytest.mark.parametrize("sets", [(), ('controller.kind="off"',), ('ecu.dark_wheel_time="0 s"',)])
