@@ -39,18 +39,19 @@ from leaving the brake off:
   road changed), when the torque floor has held the request up for a ``floor_probe_s``
   window in which the slip came back by less than 0.01, and once before the speed estimate
   falls below ``confirm_speed_radps`` (where the ECU holds the torque and then hands the
-  brake to the driver, and a wrong estimate would lock the wheel of a car still rolling;
-  on a road estimate below ``hold_below_mu``, or without the hold below
-  ``confirm_below_mu``). A release lasts at most ``max_release_s``, and,
-  unless the wheel levels off at the speed estimate, at least ``late_s`` (a brake slower
-  than believed still holds it).
+  brake to the driver, and a wrong estimate would lock the wheel of a car still rolling)
+  on a road estimate below ``hold_below_mu`` (without the hold, below
+  ``confirm_below_mu``). A release lasts at most ``max_release_s``, and, unless the wheel
+  levels off at the speed estimate, at least ``late_s`` (a brake slower than believed
+  still holds it).
 * **a torque floor** outside releases, below what ice takes: the brake is never off for
   long while the car rolls.
 * **a low-speed hold** below ``hold_speed_radps`` on a road estimate below
-  ``hold_below_mu``, once the probe below the confirmation speed has confirmed it: the torque that held the slip on target above it, constant (a
-  constant torque holds a constant tyre force on the curve's stable side whatever the
-  speed estimate, whose error in slip grows towards standstill); a wheel locking under it
-  is released and the hold cut (docs/MODEL.md, section 2.9).
+  ``hold_below_mu``, once the probe below the confirmation speed has confirmed the speed:
+  the torque that held the slip on target above it, constant (a constant torque holds a
+  constant tyre force on the curve's stable side whatever the speed estimate, whose error
+  in slip grows towards standstill); a wheel locking under it is released and the hold
+  cut (docs/MODEL.md, section 2.9).
 * **a reaching boost** from short of the target at the rate the believed delay allows,
   and the road estimate through a ``road_tau_s`` filter.
 * **a peak search of the slip target** (``search``): the table's target is right on
@@ -165,8 +166,8 @@ class RobustSmcParams:
     it holds, over periods in the boundary layer above it [s]; hold_dump a wheel below
     1 - hold_dump of the speed estimate is locking under the hold: released, and the hold
     cut to hold_cut of its torque [-]; hold_below_mu: on a road estimate at or above this
-    neither the hold nor its probe (dry reads 1.17: the probe lengthened its stop,
-    and the slip law holds the slip there) [-]."""
+    neither the hold nor its probe (dry reads 1.17: the probe lengthened its stop, and the
+    slip law holds the slip there) [-]."""
 
     q: float = 40.0
     eps: float = 1.0
