@@ -209,10 +209,9 @@ class EcuCore:
         else:  # no wheel speed to trust: the model alone carries the estimate
             obs = self.observer.predict(st.observer, -st.applied_nm)
             est = Estimate(obs.x1, obs.x2) if obs is not None else st.estimate
-        if locked or (inp.sensor_ok and inp.plausible):
-            slow = st.slow + 1 if locked or inp.omega_w_radps < self._slow_radps else 0
-        else:
-            slow = st.slow  # no reading: neither slow nor not
+        slow = st.slow
+        if self._n_slow and (locked or (inp.sensor_ok and inp.plausible)):  # no reading: held
+            slow = slow + 1 if locked or inp.omega_w_radps < self._slow_radps else 0
         lam_d = p.target.at(t)
         demand = inp.brake_demand_nm if inp.brake_demand_nm > 0.0 else 0.0
         mu_road = internals(obs)[3]  # the observer's road-peak estimate (NaN: none)

@@ -380,6 +380,10 @@ class RobustSmc:
         self._n_sstart = max(1, int(round(r.search_start_s / T)))
         self._n_sstep = max(1, int(round(r.search_step_s / T)))
         self._hf = T / (T + r.hold_tau_s)
+        # The torque floor (outside releases, with the probes only), and the road estimate
+        # below which the probe under confirm_speed is made (hold_below_mu with the hold).
+        self._floor = self.model.b2N * r.floor_mu / self.model.b3 if r.probe else 0.0
+        self._confirm_mu = max(r.confirm_below_mu, r.hold_below_mu) if r.hold_speed_radps > 0.0 else r.confirm_below_mu
 
     def initial(self) -> RobustSmcState:
         return RobustSmcState()
@@ -441,10 +445,10 @@ class RobustSmc:
             if lam < -r.hold_dump:
                 # The wheel locks under it: release (the probe's, which re-anchors the
                 # speed estimate) and hold hold_cut of it after.
-                rel = RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, st.confirmed, st.mu_f, 0, 0.0, mu_c,
-                                     lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0, fit, r.hold_cut * st.t_f)  # fmt: skip
+                rel = _release_start(st, x2, st.confirmed, mu_c, r.hold_cut * st.t_f)
+                rel = rel.searched(lam_s, 0, f_a, l_a, 0.0, 0.0, 0.0, 0.0, fit)
                 return rel, ControllerOutput(0.0, s, lam, self.q, False, False, lam_d)
-            floor = m.b2N * r.floor_mu / m.b3
+            floor = self._floor
             brake = st.t_f if st.t_f > floor else floor
             brake = brake if brake < lim else lim
             new = RobustSmcState(st.z, 0, st.n_ok + 1, st.mu_ref, x2, x2, 0, st.confirmed, st.mu_f, 0, 0.0, mu_c,
@@ -462,8 +466,7 @@ class RobustSmc:
         z = st.z
         if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
             z += p.period_s * gain * self.ki * s
-        floor = m.b2N * r.floor_mu / m.b3 if r.probe else 0.0
-        floor = lim if floor > lim else floor
+        floor = lim if self._floor > lim else self._floor
         n_floor = st.n_floor + 1 if brake < floor else 0
         s_floor = s if st.n_floor % self._n_floor == 0 else st.s_floor  # per floor_probe_s window
         brake = floor if brake < floor else (lim if brake > lim else brake)
@@ -572,8 +575,7 @@ class RobustSmc:
             # Only on a low road: on a high one a speed estimate drifted low deepens the slip
             # past the peak, where the force falls and the fall test sees it; ice's and
             # snow's curves are flat there.
-            low = (not confirmed and x1 < r.confirm_speed_radps
-                   and (st.mu_f < r.confirm_below_mu or (r.hold_speed_radps > 0.0 and st.mu_f < r.hold_below_mu)))  # fmt: skip
+            low = not confirmed and x1 < r.confirm_speed_radps and st.mu_f < self._confirm_mu
             # Held up by the floor for a whole window in which the slip came back by less than
             # 0.01: a stretch of progress then a stall (a speed estimate drifted high reads a
             # rolling wheel as deep slip) is stuck too.
@@ -583,7 +585,7 @@ class RobustSmc:
             if not (drop or low or stuck):
                 return None
             confirmed = confirmed or low
-            return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f, 0, 0.0, st.mu_c, t_f=st.t_f)
+            return _release_start(st, x2, confirmed, st.mu_c, st.t_f)
         # In a release: the wheel spins up to the car's speed; end once it levels off.
         x2_f = st.x2_f + self._a * (x2 - st.x2_f)
         x2_top, n_flat = st.x2_top, st.n_flat + 1
@@ -602,3 +604,9 @@ class RobustSmc:
         if (n > self._n_min and n_flat > n_need and free) or n > self._n_max:
             return None  # the brake comes back this period
         return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f, 0, 0.0, st.mu_c, t_f=st.t_f)
+
+
+def _release_start(st: RobustSmcState, x2: float, confirmed: bool, mu_c: float, t_f: float) -> RobustSmcState:
+    """The state of a release's first period (a probe's, or the hold's on a locking wheel):
+    the plateau test starts at the wheel speed x2, the road reference and floor counts reset."""
+    return RobustSmcState(st.z, 1, 0, 0.0, x2, x2, 0, confirmed, st.mu_f, 0, 0.0, mu_c, t_f=t_f)
