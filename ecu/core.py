@@ -177,18 +177,23 @@ class EcuCore:
 
     def reads_dark_as_locked(self, st: EcuState) -> bool:
         """Whether a sample without tooth edges (sensor status DROPOUT) this period reads as a
-        locked wheel, speed 0, rather than a failed sensor: the car is estimated above
-        min_active_speed, the wheel had fallen below lock_ratio of its speed, and it has been
-        dark for less than dark_s (time enough for a released wheel to spin up; one that stays
-        dark has a failed sensor). A tone wheel that stops gives no edges: in FALLBACK the
+        locked wheel, speed 0, rather than a failed sensor: the wheel had fallen below
+        lock_ratio of the car's estimated speed (or below min_active_speed, below), and it
+        has been dark for less than dark_s (time enough for a released wheel to spin up; one
+        that stays dark has a failed sensor). A tone wheel that stops gives no edges: in FALLBACK the
         driver's demand would hold it locked for the rest of the stop, since a wheel that
         does not turn never brings the edges back. Whatever the last request: a wheel that
         went dark just after the ECU's own release, taken for a drop-out, got the driver's
-        full demand for a period and locked."""
+        full demand for a period and locked. Nor is a wheel last read (or a car estimated)
+        below min_active_speed taken for a failed sensor when it goes dark: it is stopping,
+        and a 48-tooth wheel below 1 m/s gives an edge every 40 ms or more (a lockstep
+        envelope draw, the wheel read at 0.94 m/s and the car at 0.6 m/s, flagged a
+        drop-out 50 ms before the car stopped)."""
         if st.dark:
             return st.dark < self._n_dark
         e, p = st.estimate, self.p
-        return self._n_dark > 0 and e.x1 * p.r_w >= p.min_active_speed_mps and e.x2 < p.lock_ratio * e.x1
+        slow = (e.x2 if e.x2 < e.x1 else e.x1) * p.r_w < p.min_active_speed_mps
+        return self._n_dark > 0 and (slow or e.x2 < p.lock_ratio * e.x1)
 
     def initial(self, y0: float, x1_0: float, applied_nm: float = 0.0) -> EcuState:
         return EcuState(0, self.controller.initial(), self.observer.initial(y0, x1_0), applied_nm, Estimate(x1_0, y0))

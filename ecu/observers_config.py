@@ -13,6 +13,7 @@ from scenarios.common import VehicleData
 from scenarios.reader import Section
 
 from .ekf import EkfParams, ExtendedKalmanFilter
+from .lag_bank import LagBank, LagBankParams
 from .model import NominalModel
 from .observer import Observer
 from .reference_speed import ReferenceSpeed, ReferenceSpeedParams
@@ -25,6 +26,8 @@ def nominal_model(veh: VehicleData, mu_p: float, lambda_p: float) -> NominalMode
 
 
 REFERENCES = ("anchored", "model")
+# The lag bank runs all its candidates each period of its window: a bound on that cost.
+MAX_LAG_CANDIDATES = 25
 
 
 def reference(o: Section, kind: str, controller: str) -> str:
@@ -43,7 +46,8 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
           believed_lag_s: float = 0.0) -> Observer:  # fmt: skip
     """The observer of ``kind`` ("ekf" or "sliding") with its keys read from ``o``;
     ``anchored``: the sliding observer under the reference-speed logic, which is told the
-    brake's believed lag and dead time ``believed_lag_s``."""
+    brake's believed lag and dead time ``believed_lag_s`` and, unless ``lag_search`` is 0,
+    identifies the brake's own from the first application (``ecu.lag_bank``)."""
     mu_p = o.number("mu_p_model", ctrl.mu_p_nominal, positive=True, max=2.0)
     lambda_p = o.number("lambda_p_model", ctrl.lambda_p, min=0.01, max=1.0)
     model = nominal_model(veh, mu_p, lambda_p)
@@ -77,7 +81,18 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
         gate=float("inf") if anchored else d2.gate,
         q_mu_p=1e-3 if anchored else d2.q_mu_p,
     )
+    # The lag bank's candidates (ecu.lag_bank): the calibrated lag, then lag_step more each
+    # up to lag_search more (24 ms: the envelope's 20 ms of lag and 5 ms of dead time).
+    search = o.quantity("lag_search", "s", 0.024, min=0.0, max=0.1)
+    step = o.quantity("lag_step", "s", 0.004, positive=True, max=0.05)
+    window = o.quantity("lag_window", "s", LagBankParams().window_s, positive=True, max=2.0)
+    n = int(search / step + 1e-9)
+    if n > MAX_LAG_CANDIDATES:
+        raise o.error("lag_step", f"lag_search / lag_step gives {n} candidates, at most {MAX_LAG_CANDIDATES}")
     o.done()
-    if anchored:
-        return ReferenceSpeed(SlidingObserver(sp), ReferenceSpeedParams(T, torque_lag_s=believed_lag_s))
-    return SlidingObserver(sp)
+    if not anchored:
+        return SlidingObserver(sp)
+    inner = SlidingObserver(sp)
+    bank = tuple(ReferenceSpeed(inner, ReferenceSpeedParams(T, torque_lag_s=believed_lag_s + i * step))
+                 for i in range(n + 1))  # fmt: skip
+    return bank[0] if n == 0 else LagBank(bank, LagBankParams(window_s=window))

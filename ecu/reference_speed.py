@@ -219,6 +219,13 @@ class ReferenceSpeed:
                                   anchored, u_f, e2_f, k0, x1_a, y_lo, y_b)  # fmt: skip
         return new, Estimate(x1, x2)
 
+    def prior_wheel_speed(self, state: ReferenceSpeedState, u: float) -> float:
+        """The wheel speed [rad/s] the model predicts for the end of this period, before its
+        measurement: the sliding observer's prediction with u through the believed lag, less
+        the mean injection error (the wheel speed the controller runs on)."""
+        u_f = state.u_f + self._b * (u - state.u_f) if u == u else state.u_f
+        return self.inner.predict(state.inner, u_f).x2 - state.e2_f
+
     def predict(self, state: ReferenceSpeedState, u: float) -> ReferenceSpeedState:
         """A period without a measurement: the sliding observer's prediction, scaled by kappa;
         an open release is dropped (its plateau cannot be checked)."""

@@ -87,6 +87,20 @@ def test_a_slow_spin_up_out_of_a_lock_gets_the_200_ms_window_and_the_car_stops(r
     assert not simulate(_with(no_hold, 'ecu.dark_wheel_time="0.1 s"'), quantiser=bus_quantiser(), seed=seed).stopped
 
 
+def test_a_wheel_that_goes_dark_with_the_car_below_the_hand_over_speed_is_no_drop_out():
+    """Below min_active_speed (1 m/s) a 48-tooth wheel gives an edge every 40 ms or more:
+    dark there is a stopping wheel. On the bus, envelope draw 127 flagged SENSOR_DROPOUT at
+    0.56 m/s, 50 ms before the car stopped (below: the supervisor's test)."""
+    core = _core()
+    slow = 0.9 * core.p.min_active_speed_mps / core.p.r_w
+    st = core.initial(slow, slow)
+    for _ in range(5):
+        st, out = core.step(st, EcuInput(slow, True, DEMAND))
+    assert out.mode is EcuMode.PASSIVE and core.reads_dark_as_locked(st)
+    st, out = core.step(st, EcuInput(0.0, False, DEMAND))
+    assert out.mode is EcuMode.PASSIVE and out.brake_torque_nm == DEMAND  # the driver's, not a fallback
+
+
 @pytest.mark.parametrize("sets", [(), ('controller.kind="off"',), ('ecu.dark_wheel_time="0 s"',)])
 def test_a_rolling_wheel_that_goes_dark_or_an_ecu_without_the_grace_falls_back_at_once(sets):
     core = _core(*sets)
@@ -162,7 +176,7 @@ def test_a_single_sample_after_a_rise_is_no_plateau():
     a sample of a wheel still spinning up does not anchor x1 (with one, the first sample of
     a wheel spinning up out of the dark anchored x1 at 0.9 rad/s for a car at 2.3 m/s in
     sweep draw 1, and taught kappa its error)."""
-    core = _core('run.period="10 ms"')
+    core = _core('run.period="10 ms"', 'observer.lag_search="0 ms"')  # the reference speed alone
     obs = core.observer
     st = obs.initial(80.0, 80.0)
     for k in range(40):

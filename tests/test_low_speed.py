@@ -122,7 +122,10 @@ def test_envelope_draws_that_rolled_on_below_3_m_s_now_stop(run_id):
     run = simulate(doc, quantiser=bus_quantiser(), seed=seed)
     assert run.stopped
     assert _decel(run, 2.4, 1.1) > 0.7 * 0.2 * 9.81
-    without = simulate(apply_overrides(doc, ['controller.hold_speed="0 m/s"']), quantiser=bus_quantiser(), seed=seed)
+    # Without the hold, and without the lag bank that came after it (ecu.lag_bank), which
+    # saves both without the hold too: the hold is what is tested here.
+    sets = ['controller.hold_speed="0 m/s"', 'observer.lag_search="0 ms"']
+    without = simulate(apply_overrides(doc, sets), quantiser=bus_quantiser(), seed=seed)
     assert not without.stopped and _decel(without, 2.4, 1.1) < 0.5 * 0.2 * 9.81
 
 

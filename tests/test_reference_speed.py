@@ -9,6 +9,7 @@ import pytest
 
 from ecu.config import ecu_config
 from ecu.core import EcuState
+from ecu.lag_bank import LagBankState
 from ecu.reference_speed import ReferenceSpeedState
 from ecu.robust_smc import NO_FIT, RobustSmc, RobustSmcState, fit_add
 from tools.sim.offline import bus_quantiser, simulate
@@ -20,8 +21,8 @@ def _kappas(surface: str, sets: tuple[str, ...]) -> list[float]:
     seen: list[float] = []
 
     def observe(st: EcuState) -> None:
-        obs = st.observer
-        assert isinstance(obs, ReferenceSpeedState)
+        obs = st.observer  # the reference speed's, or the lag bank's (ecu.lag_bank): its estimate's kappa
+        assert isinstance(obs, (ReferenceSpeedState, LagBankState))
         if not seen or obs.kappa != seen[-1]:
             seen.append(obs.kappa)
 

@@ -46,7 +46,7 @@ from typing import Any, TextIO
 MODULES: tuple[str, ...] = (
     "dbc/bench_rules.py", "dbc/codec.py", "dbc/e2e.py", "dbc/intrusion.py", "dbc/rawcan.py", "dbc/secoc.py",
     "dbc/sequence.py",
-    "ecu/baselines.py", "ecu/bus_node.py", "ecu/controller.py", "ecu/core.py", "ecu/diag_board.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/model.py", "ecu/observer.py",
+    "ecu/baselines.py", "ecu/bus_node.py", "ecu/controller.py", "ecu/core.py", "ecu/diag_board.py", "ecu/diagnostics.py", "ecu/ekf.py", "ecu/lag_bank.py", "ecu/model.py", "ecu/observer.py",
     "ecu/record.py", "ecu/reference_speed.py", "ecu/robust_smc.py", "ecu/shell.py", "ecu/sliding_controller.py", "ecu/sliding_observer.py", "ecu/supervisor.py",
     "plant_emulator/actuator.py", "plant_emulator/bus_node.py", "plant_emulator/dynamics.py", "plant_emulator/plant.py",
     "plant_emulator/record.py", "plant_emulator/road.py", "plant_emulator/sensor.py", "plant_emulator/shell.py",
