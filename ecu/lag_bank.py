@@ -2,18 +2,20 @@
 
 The reference speed (``ecu.reference_speed``) infers the tyre force from the wheel through
 the torque as it believes the brake applies it (``torque_lag_s``, the calibrated lag and
-dead time). A brake slower than calibrated makes that torque lead the real one: every
-application reads as a force the road did not give, the road estimate jumps and x1_hat
-drifts before the first release can re-anchor it (issue 12's envelope, seed 14: with the
-plant's lag given to the observer alone, 1,068 stops of 2,000 within 10 % of the limit
-against 854; given to it after the first anchor only, 871). The ECU sees only its
+dead time). A brake slower than calibrated makes that torque lead the real one (and a
+faster one lag it): every application reads as a force the road did not give, the road
+estimate jumps and x1_hat drifts before the first release can re-anchor it (issue 12's
+envelope, seed 14: with the plant's lag given to the observer alone, 1,068 stops of 2,000
+within 10 % of the limit against 854; given to it after the first anchor only, 871; both
+with temporary changes to the code, docs/MODEL.md section 3.4). The ECU sees only its
 request and the wheel, so it tells the lag from the wheel's response to its requests by
 multiple-model identification, the bank of models of multiple-model adaptive estimation
 (D. T. Magill, "Optimal adaptive estimation of sampled stochastic processes", IEEE Trans.
 Autom. Control 10(4), 1965):
 
-* one reference speed per candidate lag (the calibrated one first, then ``lags_s``) runs
-  from the start on the same measurements and requests;
+* one reference speed per candidate lag (the calibrated one first; ``lags_s``, built by
+  ``ecu.observers_config``: up and down from it in steps, not below 0) runs from the start
+  on the same measurements and requests;
 * from the first request above ``release_torque_nm`` each sums the squares of its
   one-period prediction errors of the wheel speed (``ReferenceSpeed.prior_wheel_speed``),
   which a lag too short or too long makes large wherever the request moves;

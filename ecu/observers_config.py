@@ -27,7 +27,7 @@ def nominal_model(veh: VehicleData, mu_p: float, lambda_p: float) -> NominalMode
 
 REFERENCES = ("anchored", "model")
 # The lag bank runs all its candidates each period of its window: a bound on that cost.
-MAX_LAG_CANDIDATES = 25
+MAX_LAG_STEPS = 25
 
 
 def reference(o: Section, kind: str, controller: str) -> str:
@@ -47,7 +47,8 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
     """The observer of ``kind`` ("ekf" or "sliding") with its keys read from ``o``;
     ``anchored``: the sliding observer under the reference-speed logic, which is told the
     brake's believed lag and dead time ``believed_lag_s`` and, unless ``lag_search`` is 0,
-    identifies the brake's own from the first application (``ecu.lag_bank``)."""
+    identifies the brake's own from the first application (``ecu.lag_bank``) within
+    ``lag_search`` of it."""
     mu_p = o.number("mu_p_model", ctrl.mu_p_nominal, positive=True, max=2.0)
     lambda_p = o.number("lambda_p_model", ctrl.lambda_p, min=0.01, max=1.0)
     model = nominal_model(veh, mu_p, lambda_p)
@@ -82,17 +83,19 @@ def build(kind: str, o: Section, ctrl: SlidingControllerParams, veh: VehicleData
         q_mu_p=1e-3 if anchored else d2.q_mu_p,
     )
     # The lag bank's candidates (ecu.lag_bank): the calibrated lag, then lag_step more each
-    # up to lag_search more (24 ms: the envelope's 20 ms of lag and 5 ms of dead time).
+    # up to lag_search more (24 ms: the envelope's 20 ms of lag and 5 ms of dead time), then
+    # lag_step less each down to lag_search less, not below 0 (a brake faster than calibrated).
     search = o.quantity("lag_search", "s", 0.024, min=0.0, max=0.1)
     step = o.quantity("lag_step", "s", 0.004, positive=True, max=0.05)
     window = o.quantity("lag_window", "s", LagBankParams().window_s, positive=True, max=2.0)
     n = int(search / step + 1e-9)
-    if n > MAX_LAG_CANDIDATES:
-        raise o.error("lag_step", f"lag_search / lag_step gives {n} candidates, at most {MAX_LAG_CANDIDATES}")
+    if n > MAX_LAG_STEPS:
+        raise o.error("lag_step", f"lag_search / lag_step gives {n} steps each way, at most {MAX_LAG_STEPS}")
     o.done()
     if not anchored:
         return SlidingObserver(sp)
+    lags = [believed_lag_s + i * step for i in range(n + 1)]
+    lags += [believed_lag_s - i * step for i in range(1, n + 1) if believed_lag_s - i * step > -1e-9]
     inner = SlidingObserver(sp)
-    bank = tuple(ReferenceSpeed(inner, ReferenceSpeedParams(T, torque_lag_s=believed_lag_s + i * step))
-                 for i in range(n + 1))  # fmt: skip
-    return bank[0] if n == 0 else LagBank(bank, LagBankParams(window_s=window))
+    bank = tuple(ReferenceSpeed(inner, ReferenceSpeedParams(T, torque_lag_s=max(0.0, lag))) for lag in lags)
+    return bank[0] if len(bank) == 1 else LagBank(bank, LagBankParams(window_s=window))

@@ -45,7 +45,8 @@ def test_the_bank_is_the_smc_s_with_the_anchored_reference_and_its_candidates_sp
     assert obs.lags_s[-1] == pytest.approx(0.024)  # 20 ms of lag and 5 ms of dead time
     assert all(b - a == pytest.approx(0.004) for a, b in zip(obs.lags_s, obs.lags_s[1:]))
     calibrated = ecu_config(document("dry", ('ecu.actuator.tau="10 ms"',))).core.observer
-    assert isinstance(calibrated, LagBank) and calibrated.lags_s[0] == pytest.approx(0.010)
+    assert isinstance(calibrated, LagBank)  # the calibrated lag first, then up, then down to 0
+    assert calibrated.lags_s == pytest.approx((0.010, 0.014, 0.018, 0.022, 0.026, 0.030, 0.034, 0.006, 0.002))
     off = ecu_config(document("dry", ('observer.lag_search="0 ms"',))).core.observer
     assert isinstance(off, ReferenceSpeed)
     for kind in ("paper", "bangbang", "rule-based", "off"):  # the baselines keep their observers
@@ -68,18 +69,30 @@ def test_an_ideal_brake_keeps_a_short_lag():
     assert stopped and lag <= 0.004
 
 
-def _draw(run_id: int):
-    spec = load_spec(SPEC)
-    run = next(r for r in expand(spec) if r.controller == "smc" and r.run_id == run_id)
-    return run.document(spec.base), run.noise_seed
-
-
-def _ratio(doc, seed: int) -> float:
+def _stop_ratio(doc, seed: int = 0) -> float:
     run = simulate(doc, quantiser=bus_quantiser(), seed=seed)
     c, cfg = run.columns, run.plant_cfg
     veh = cfg.vehicle
     assert run.stopped
     return metrics.stop_ratio(c, metrics.limit_on_road_m(cfg.v0_mps, cfg.road, veh.g, veh.C_v / veh.M_v))
+
+
+@pytest.mark.parametrize("surface", ["dry", "snow"])
+def test_a_brake_faster_than_calibrated_is_found_too(surface):
+    """The ECU calibrated with 20 ms of lag, the brake ideal: the bank keeps at most 4 ms,
+    and the stop is within 1 % of the limit (dry 1.006, snow 1.003; without the bank 1.029
+    and 1.044; with a bank that searched upwards only, dry kept 44 ms and stopped at 1.075)."""
+    doc = document(surface, ('ecu.actuator.tau="20 ms"',))
+    lag, stopped = _kept_lag(doc)
+    assert stopped and lag <= 0.004
+    assert _stop_ratio(doc) <= 1.01
+    assert _stop_ratio(apply_overrides(doc, ['observer.lag_search="0 ms"'])) > 1.02
+
+
+def _draw(run_id: int):
+    spec = load_spec(SPEC)
+    run = next(r for r in expand(spec) if r.controller == "smc" and r.run_id == run_id)
+    return run.document(spec.base), run.noise_seed
 
 
 # Envelope sweep draws (ECU calibrated with an ideal brake) whose stop was more than 10 %
@@ -88,8 +101,8 @@ def _ratio(doc, seed: int) -> float:
 @pytest.mark.parametrize("run_id", [35, 792])
 def test_envelope_draws_with_a_slow_brake_stop_within_10_percent(run_id):
     doc, seed = _draw(run_id)
-    assert _ratio(doc, seed) <= 1.10
-    assert _ratio(apply_overrides(doc, ['observer.lag_search="0 ms"']), seed) > 1.10
+    assert _stop_ratio(doc, seed) <= 1.10
+    assert _stop_ratio(apply_overrides(doc, ['observer.lag_search="0 ms"']), seed) > 1.10
 
 
 def test_the_estimate_in_the_window_is_the_best_candidate_s_and_a_dropout_predicts_them_all():
@@ -112,7 +125,7 @@ def test_the_estimate_in_the_window_is_the_best_candidate_s_and_a_dropout_predic
     ("lag_search", '"1 s"', "lag_search"),
     ("lag_step", '"0 ms"', "lag_step"),
     ("lag_window", '"fast"', "lag_window"),
-    ("lag_step", '"0.1 ms"', "at most 25"),  # 240 candidates
+    ("lag_step", '"0.1 ms"', "at most 25"),  # 240 steps each way
 ])  # fmt: skip
 def test_bad_lag_keys_give_one_line_errors(key, value, words):
     with pytest.raises(ScenarioError) as e:
