@@ -180,9 +180,9 @@ class EcuCore:
         locked wheel, speed 0, rather than a failed sensor: the wheel had fallen below
         lock_ratio of the car's estimated speed (or below min_active_speed, below), and it
         has been dark for less than dark_s (time enough for a released wheel to spin up; one
-        that stays dark has a failed sensor). A tone wheel that stops gives no edges: in FALLBACK the
-        driver's demand would hold it locked for the rest of the stop, since a wheel that
-        does not turn never brings the edges back. Whatever the last request: a wheel that
+        that stays dark has a failed sensor). A tone wheel that stops gives no edges: in
+        FALLBACK the driver's demand would hold it locked for the rest of the stop, since a
+        wheel that does not turn never brings the edges back. Whatever the last request: a wheel that
         went dark just after the ECU's own release, taken for a drop-out, got the driver's
         full demand for a period and locked. Nor is a wheel last read (or a car estimated)
         below min_active_speed taken for a failed sensor when it goes dark: it is stopping,
@@ -191,9 +191,9 @@ class EcuCore:
         drop-out 50 ms before the car stopped)."""
         if st.dark:
             return st.dark < self._n_dark
-        e, p = st.estimate, self.p
-        slow = (e.x2 if e.x2 < e.x1 else e.x1) * p.r_w < p.min_active_speed_mps
-        return self._n_dark > 0 and (slow or e.x2 < p.lock_ratio * e.x1)
+        e = st.estimate
+        slow = (e.x2 if e.x2 < e.x1 else e.x1) < self._slow_radps
+        return self._n_dark > 0 and (slow or e.x2 < self.p.lock_ratio * e.x1)
 
     def initial(self, y0: float, x1_0: float, applied_nm: float = 0.0) -> EcuState:
         return EcuState(0, self.controller.initial(), self.observer.initial(y0, x1_0), applied_nm, Estimate(x1_0, y0))

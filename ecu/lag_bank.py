@@ -47,10 +47,27 @@ class LagBankState(NamedTuple):
     n: int
     chosen: int
     best: int
-    x1: float
-    x2: float
-    mu_p: float
-    kappa: float
+
+    @property
+    def current(self) -> ReferenceSpeedState:
+        """The state of the candidate the estimate comes from."""
+        return self.states[0] if self.chosen >= 0 else self.states[self.best]
+
+    @property
+    def x1(self) -> float:
+        return self.current.x1
+
+    @property
+    def x2(self) -> float:
+        return self.current.x2
+
+    @property
+    def mu_p(self) -> float:
+        return self.current.mu_p
+
+    @property
+    def kappa(self) -> float:
+        return self.current.kappa
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,8 +103,7 @@ class LagBank:
 
     def initial(self, y0: float, x1_0: float) -> LagBankState:
         states = tuple(c.initial(y0, x1_0) for c in self.candidates)
-        s = states[0]
-        return LagBankState(states, tuple(0.0 for _ in states), 0, -1, 0, s.x1, s.x2, s.mu_p, s.kappa)
+        return LagBankState(states, tuple(0.0 for _ in states), 0, -1, 0)
 
     def lag_s(self, state: LagBankState) -> float:
         """The lag the estimate runs on [s]."""
@@ -97,7 +113,7 @@ class LagBank:
              x1_ref: float | None = None) -> tuple[LagBankState, Estimate]:  # fmt: skip
         if state.chosen >= 0:
             s, est = self.candidates[state.chosen].step(state.states[0], y, u, x1_ref)
-            return state._replace(states=(s,), x1=s.x1, x2=s.x2, mu_p=s.mu_p, kappa=s.kappa), est
+            return state._replace(states=(s,)), est
         applied = state.n > 0 or -u > self.params.release_torque_nm
         states: list[ReferenceSpeedState] = []
         sse: list[float] = []
@@ -111,14 +127,11 @@ class LagBank:
         best = _least(tuple(sse))
         s = states[best]
         if n >= self._n_window:  # the window closes: the best candidate is kept
-            return LagBankState((s,), (sse[best],), n, best, best, s.x1, s.x2, s.mu_p, s.kappa), Estimate(s.x1, s.x2)
-        return LagBankState(tuple(states), tuple(sse), n, -1, best, s.x1, s.x2, s.mu_p, s.kappa), Estimate(s.x1, s.x2)
+            return LagBankState((s,), (sse[best],), n, best, best), Estimate(s.x1, s.x2)
+        return LagBankState(tuple(states), tuple(sse), n, -1, best), Estimate(s.x1, s.x2)
 
     def predict(self, state: LagBankState, u: float) -> LagBankState:
         """A period without a measurement: every open candidate predicts; nothing is summed."""
         if state.chosen >= 0:
-            s = self.candidates[state.chosen].predict(state.states[0], u)
-            return state._replace(states=(s,), x1=s.x1, x2=s.x2, mu_p=s.mu_p, kappa=s.kappa)
-        states = tuple(c.predict(s, u) for c, s in zip(self.candidates, state.states))
-        s = states[state.best]
-        return state._replace(states=states, x1=s.x1, x2=s.x2, mu_p=s.mu_p, kappa=s.kappa)
+            return state._replace(states=(self.candidates[state.chosen].predict(state.states[0], u),))
+        return state._replace(states=tuple(c.predict(s, u) for c, s in zip(self.candidates, state.states)))
