@@ -70,13 +70,15 @@ from leaving the brake off:
   ``search_df_abs``), by ``search_delta`` or, while the slip error's mean is below
   ``search_steady``, the relative slope times ``search_gain`` (at most
   ``search_delta_max``); otherwise it holds. The first step measures, the second explores
-  ``search_first`` up from the table's target, or ``search_first_again`` down from the
-  last search's after a probe. When the slip error's mean over ``search_osc_tau_s`` exceeds
-  ``search_osc`` the slip cannot be held (past the peak the wheel's own dynamics are
-  unstable) and the target steps ``search_delta`` down, not below ``search_osc_floor`` of
-  the table's target (a brake slower than believed also makes the slip swing). The target
-  stays within [``search_min``, ``search_max``], is kept across probes, and the search
-  pauses below ``search_min_speed_radps`` (docs/MODEL.md, section 2.9).
+  ``search_first`` up from the table's target (``search_first_high`` when the slip error's
+  mean stayed below ``search_first_steady`` on a road estimate of ``search_first_mu`` or
+  more), or ``search_first_again`` down from the last search's after a probe. When the
+  slip error's mean over ``search_osc_tau_s`` exceeds ``search_osc`` the slip cannot be
+  held (past the peak the wheel's own dynamics are unstable) and the target steps
+  ``search_delta`` down, not below ``search_osc_floor`` of the table's target (a brake
+  slower than believed also makes the slip swing). The target stays within
+  [``search_min``, ``search_max``], is kept across probes, and the search pauses below
+  ``search_min_speed_radps`` (docs/MODEL.md, section 2.9).
 * **a fit of the paper's curve through the search's points** (``search_fit``): each step's
   (slip, adhesion), unless the slip could not be held, joins a least-squares fit of mu =
   2 mu_p lambda_p lambda / (lambda_p^2 + lambda^2), a straight line in lambda^2 for
@@ -149,9 +151,11 @@ class RobustSmcParams:
     and the equivalent control through this filter [s] (a brake slower than believed
     makes an application look like a force jump for a few periods). The peak search (``search``,
     with ``probe`` only; module doc): search_start_s after the start or a probe [s];
-    search_step_s one step [s]; search_delta, search_first, search_first_again,
-    search_gain, search_delta_max the step sizes in slip [-], search_steady the slip
-    error's mean below which the steps may exceed search_delta [-]; search_thr_rel the least relative slope
+    search_step_s one step [s]; search_delta, search_first, search_first_high,
+    search_first_again, search_gain, search_delta_max the step sizes in slip [-],
+    search_steady the slip error's mean below which the steps may exceed search_delta [-],
+    search_first_steady [-] and search_first_mu [-] the slip error's mean below which and
+    the road estimate from which the first exploration is search_first_high; search_thr_rel the least relative slope
     [-] and search_df_abs the least change of adhesion [-] that move the target;
     search_min, search_max its bounds [-]; search_min_speed_radps the search pauses below
     [rad/s]; search_osc_tau_s, search_osc the slip error's mean [s], [-] beyond which it
@@ -204,6 +208,9 @@ class RobustSmcParams:
     search_step_s: float = 0.08
     search_delta: float = 0.02
     search_first: float = 0.02  # 0.01 read the first slope over half the slip (docs/MODEL.md, section 2.9)
+    search_first_high: float = 0.04  # corner grid, lambda_p 0.30: jumps 1.104 -> 1.097, mass -20 % 1.104 -> 1.095
+    search_first_mu: float = 0.4  # ice and snow read below it with a car 30 % heavier
+    search_first_steady: float = 0.003
     search_first_again: float = 0.01
     search_thr_rel: float = 0.5
     search_df_abs: float = 0.004
@@ -415,7 +422,7 @@ class RobustSmc:
         lam_s, n_s, f_a, l_a = st.lam_s, st.n_s, st.f_a, st.l_a
         d_s, a_s, x1_m, l_sum, fit = st.d_s, st.a_s, st.x1_m, st.l_sum, st.fit
         if r.probe and r.search and r.road_target and mu_road == mu_road:
-            lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit = self._search(st, x1, lam, lam_d)  # fmt: skip
+            lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit = self._search(st, x1, lam, lam_d, mu_road)  # fmt: skip
             if lam_s > 0.0:
                 lam_d = -lam_s
             if x1 < r.confirm_speed_radps and lam_d > -r.min_target:
@@ -484,8 +491,8 @@ class RobustSmc:
                              lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit, t_f)  # fmt: skip
         return new, ControllerOutput(brake, s, lam, self.q, False, saturated, lam_d)
 
-    def _search(self, st: RobustSmcState, x1: float, lam: float,
-                lam_d: float) -> tuple[float, int, float, float, float, float, float, float, Fit]:  # fmt: skip
+    def _search(self, st: RobustSmcState, x1: float, lam: float, lam_d: float,
+                mu_road: float) -> tuple[float, int, float, float, float, float, float, float, Fit]:  # fmt: skip
         """The peak search's fields this period: (lam_s, n_s, f_a, l_a, d_s, a_s, x1_m, l_sum, fit)."""
         r, m = self.r, self.model
         lam_s, n_s, f_a, l_a, d_s = st.lam_s, st.n_s, st.f_a, st.l_a, st.d_s
@@ -525,6 +532,12 @@ class RobustSmc:
                 move = -r.search_delta
         elif f_a <= 0.0 or f <= 0.0:
             move = d_s if f > 0.0 else 0.0  # the exploration planned at the (re)start
+            if move > 0.0 and a_s < r.search_first_steady and mu_road >= r.search_first_mu:
+                # The slip held tightly on a high road: the stable side of a curve whose peak
+                # may lie anywhere from 0.06 to 0.30 (the paper's on a 0.8 road), so explore
+                # further; a slip that swings (past a low peak), or a low road, keeps the
+                # short step.
+                move = r.search_first_high
         else:
             dl = lm - l_a
             df = f - f_a

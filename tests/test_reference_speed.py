@@ -134,3 +134,27 @@ def test_the_search_holds_the_papers_006_curve_just_below_its_peak():
     mid = (c["t_s"] > 1.0) & (c["v_mps"] > 8.0)
     target = float(np.median(-c["slip_target"][mid]))
     assert 0.045 <= target <= 0.06, target
+
+
+def _first_exploration(surface: str) -> float:
+    """The peak search's first move of the slip target (its first jump of more than 0.01)."""
+    run = simulate(document(surface, ()), quantiser=bus_quantiser())
+    target = -run.columns["slip_target"]
+    jumps = np.diff(target)
+    k = int(np.argmax(np.abs(jumps) > 0.01))
+    assert abs(jumps[k]) > 0.01, "the target never moved"
+    return float(jumps[k])
+
+
+@pytest.mark.parametrize("surface,step", [
+    ("paper 0.30", 0.04),  # held within 0.003 on a road read above 0.4: explore further
+    ("dry", 0.04),
+    ("paper 0.06", 0.02),  # past the peak the slip swings: the short step
+    ("snow", 0.02),  # a low road
+])  # fmt: skip
+def test_the_first_exploration_goes_further_on_a_high_road_held_tightly(surface, step):
+    """The paper's curve on a 0.8 road peaks anywhere from 0.06 to 0.30: where the slip is
+    held tightly at the table's target (the curve's stable side) the first exploration is
+    0.04, else 0.02 (0.04 everywhere made ice's verify stop longer than the paper
+    controller's, and the paper's curve at 0.06 after the jump to 0.2 1.115 x limit)."""
+    assert _first_exploration(surface) == pytest.approx(step, abs=2e-3)

@@ -207,6 +207,8 @@ def test_envelope_worst_corners_hold(surface, name):
 @pytest.mark.parametrize("surface,name", [
     ("paper 0.30", "nominal"),
     ("paper 0.30", "ECU period 10 ms"),
+    # 1.104 before the first exploration went 0.04 up on a slip held tightly on a high road
+    ("paper 0.30", "mass -20 %"),
     ("dry", "jump to 0.2 at 1 s"),
 ])  # fmt: skip
 def test_envelope_peak_search_corners_hold(surface, name):
@@ -237,11 +239,11 @@ def test_paper_curve_at_lambda_p_0_06_completes_every_stop():
 # car and a wheel radius unlike the calibration (the speed estimate drifts until the first
 # anchor, and a slip a few per cent off costs most on a curve that peaks at 0.06), the
 # brake lag and the 10 ms period (the lag bank keeps 16 ms there, an ideal brake read
-# through the period's own delay), and at lambda_p 0.30 the lighter car and the jumps.
-# The brake lag on wet asphalt and at lambda_p 0.30 holds since the lag bank.
+# through the period's own delay). The brake lag on wet asphalt and at lambda_p 0.30 holds
+# since the lag bank; at lambda_p 0.30 the lighter car and the jumps since the first
+# exploration goes further on a slip held tightly on a high road.
 FAILING: frozenset[tuple[str, str]] = frozenset(
     [("paper 0.06", n) for n in ("mass +30 %", "r_w -10 %", "r_w +10 %", "lag 20 ms + dead 5 ms", "ECU period 10 ms")]
-    + [("paper 0.30", n) for n in ("mass -20 %", "jump to 0.2 at 1 s", "jump to 0.9 at 1 s")]
 )  # fmt: skip
 
 
