@@ -155,8 +155,9 @@ class RobustSmcParams:
     search_first_again, search_gain, search_delta_max the step sizes in slip [-],
     search_steady the slip error's mean below which the steps may exceed search_delta [-],
     search_first_steady [-] and search_first_mu [-] the slip error's mean below which and
-    the road estimate from which the first exploration is search_first_high; search_thr_rel the least relative slope
-    [-] and search_df_abs the least change of adhesion [-] that move the target;
+    the road estimate from which the first exploration is search_first_high;
+    search_thr_rel the least relative slope [-] and search_df_abs the least change of
+    adhesion [-] that move the target;
     search_min, search_max its bounds [-]; search_min_speed_radps the search pauses below
     [rad/s]; search_osc_tau_s, search_osc the slip error's mean [s], [-] beyond which it
     steps down, not below search_osc_floor of the table's target [-]. The fit (``search_fit``;
@@ -209,7 +210,7 @@ class RobustSmcParams:
     search_delta: float = 0.02
     search_first: float = 0.02  # 0.01 read the first slope over half the slip (docs/MODEL.md, section 2.9)
     search_first_high: float = 0.04  # corner grid, lambda_p 0.30: jumps 1.104 -> 1.097, mass -20 % 1.104 -> 1.095
-    search_first_mu: float = 0.4  # ice and snow read below it with a car 30 % heavier
+    search_first_mu: float = 0.4  # snow reads 0.25 at 0.2 s, 0.32 with a car 30 % heavier; ice 0.05-0.07
     search_first_steady: float = 0.003
     search_first_again: float = 0.01
     search_thr_rel: float = 0.5

@@ -147,7 +147,7 @@ def _first_exploration(surface: str) -> float:
 
 
 @pytest.mark.parametrize("surface,step", [
-    ("paper 0.30", 0.04),  # held within 0.003 on a road read above 0.4: explore further
+    ("paper 0.30", 0.04),  # the slip error's mean below 0.003 on a road read above 0.4
     ("dry", 0.04),
     ("paper 0.06", 0.02),  # past the peak the slip swings: the short step
     ("snow", 0.02),  # a low road
