@@ -39,7 +39,7 @@ class LagBankState(NamedTuple):
     """``states`` the candidates' reference-speed states (only the kept one once chosen),
     ``sse`` their sums of squared prediction errors [(rad/s)^2], ``n`` the periods since
     the first request, ``chosen`` the kept candidate (-1: the window is open) and ``best``
-    the one the estimate comes from; x1, x2, mu_p and kappa are that candidate's (the
+    the one the estimate comes from (``chosen`` once kept); x1, x2, mu_p and kappa are that candidate's (the
     trace and the controller's road estimate read them)."""
 
     states: tuple[ReferenceSpeedState, ...]
@@ -80,15 +80,6 @@ class LagBankParams:
     release_torque_nm: float = 1.0
 
 
-def _least(values: tuple[float, ...]) -> int:
-    """The index of the least value (the first of equals)."""
-    best = 0
-    for i in range(1, len(values)):
-        if values[i] < values[best]:
-            best = i
-    return best
-
-
 class LagBank:
     """Reference speeds that differ in the brake lag they believe, behind
     ``ecu.observer.Observer``; ``candidates[0]`` is the calibrated one."""
@@ -107,7 +98,7 @@ class LagBank:
 
     def lag_s(self, state: LagBankState) -> float:
         """The lag the estimate runs on [s]."""
-        return self.lags_s[state.chosen if state.chosen >= 0 else state.best]
+        return self.lags_s[state.best]
 
     def step(self, state: LagBankState, y: float, u: float,
              x1_ref: float | None = None) -> tuple[LagBankState, Estimate]:  # fmt: skip
@@ -124,7 +115,7 @@ class LagBank:
             states.append(s)
             sse.append(state.sse[i] + e * e)
         n = state.n + 1 if applied else 0
-        best = _least(tuple(sse))
+        best = min(range(len(sse)), key=sse.__getitem__)  # the first of equals
         s = states[best]
         if n >= self._n_window:  # the window closes: the best candidate is kept
             return LagBankState((s,), (sse[best],), n, best, best), Estimate(s.x1, s.x2)
