@@ -52,8 +52,11 @@ from leaving the brake off:
   constant tyre force on the curve's stable side whatever the speed estimate, whose error
   in slip grows towards standstill); a wheel locking under it is released and the hold
   cut (docs/MODEL.md, section 2.9).
-* **a reaching boost** from short of the target at the rate the believed delay allows,
-  and the road estimate through a ``road_tau_s`` filter.
+* **a reaching boost** from short of the target at the rate the believed delay allows on
+  the approach from free rolling, and at ``reach_late`` times the law's rate after it (a
+  slip that swings under a brake slower than believed falls short of the target too, and
+  the believed delay's rate, up to the equilibrium torque again, turned that into a limit
+  cycle); and the road estimate through a ``road_tau_s`` filter.
 * **a peak search of the slip target** (``search``): the table's target is right on
   Burckhardt's surfaces only, since a road's peak slip does not follow from its peak
   adhesion (the paper's curve on a 0.8 road peaks anywhere from 0.06 to 0.30 in the
@@ -147,9 +150,11 @@ class RobustSmcParams:
     bounds of a release [s]; late_s: a wheel that levels off below the speed estimate ends
     the release only this far into it (a brake slower than believed holds the wheel flat
     at its slip until it lets go) [s]; reach_boost: reach the target from short of it at
-    the rate the believed delay allows; road_tau_s: the road estimate reaches the target
-    and the equivalent control through this filter [s] (a brake slower than believed
-    makes an application look like a force jump for a few periods). The peak search (``search``,
+    the rate the believed delay allows within search_start_s of the start or a release,
+    and after it at reach_late times q, at most that rate [-]; road_tau_s: the road
+    estimate reaches the target and the equivalent control through this filter [s] (a
+    brake slower than believed makes an application look like a force jump for a few
+    periods). The peak search (``search``,
     with ``probe`` only; module doc): search_start_s after the start or a probe [s];
     search_step_s one step [s]; search_delta, search_first, search_first_high,
     search_first_again, search_gain, search_delta_max the step sizes in slip [-],
@@ -202,6 +207,7 @@ class RobustSmcParams:
     probe_gap_s: float = 0.5
     floor_probe_s: float = 0.3
     reach_boost: bool = True
+    reach_late: float = 2.0  # 1: 2 locks beyond the tolerance in seed 15's envelope; 3: 2 in seed 14's
     confirm_below_mu: float = 0.4
     road_tau_s: float = 0.02
     search: bool = True
@@ -374,6 +380,11 @@ class RobustSmc:
         # unknown one: the stop's first tens of milliseconds count most.
         Lb = T + r.delay_s
         self.q_reach = min(r.qL_max / Lb, r.q_max_T / T) if r.reach_boost else 0.0
+        # After the approach (search_start_s from the start or a release) a slip short of the
+        # target is a slip that swings under a brake slower than believed as often as a road
+        # that got grippier: reach_late times the law's rate, which the unknown delay bounds
+        # (and at most q_reach, 0 without the boost: at 5 and 10 ms q_max_T bounds both).
+        self.q_late = min(r.reach_late * q, self.q_reach)
         self._a = T / (T + r.tau_f_s)
         self._n_settle = max(1, int(round(r.settle_s / T)))
         self._n_flat = max(1, int(round(r.flat_s / T)))
@@ -468,7 +479,8 @@ class RobustSmc:
         if s > r.phi and r.probe:
             # At most the equilibrium torque again: an unknown brake lag then overshoots
             # by (boost / J_w) x lag, not by the brake's full torque.
-            boost = gain * self.q_reach * (s - r.phi)
+            q_b = self.q_reach if st.n_ok < self._n_sstart else self.q_late
+            boost = gain * q_b * (s - r.phi)
             brake += boost if boost < t_ff else (t_ff if t_ff > 0.0 else 0.0)
         saturated = brake < 0.0 or brake > lim
         z = st.z

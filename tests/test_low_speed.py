@@ -126,7 +126,11 @@ def test_envelope_draws_that_rolled_on_below_3_m_s_now_stop(run_id):
     # saves both without the hold too: the hold is what is tested here.
     sets = ['controller.hold_speed="0 m/s"', 'observer.lag_search="0 ms"']
     without = simulate(apply_overrides(doc, sets), quantiser=bus_quantiser(), seed=seed)
-    assert not without.stopped and _decel(without, 2.4, 1.1) < 0.5 * 0.2 * 9.81
+    assert _decel(without, 2.4, 1.1) < 0.5 * 0.2 * 9.81
+    # Without them these draws rolled on past the 15 s end time until the reaching boost
+    # took the law's rate after the approach (ecu.robust_smc); they stop now, but later.
+    t_stop = float(run.columns["t_s"][-1])
+    assert not without.stopped or float(without.columns["t_s"][-1]) > t_stop + 1.0
 
 
 def _core(*sets: str):
