@@ -353,12 +353,17 @@ def test_a_reader_in_another_process_never_sees_a_half_written_snapshot() -> Non
     board = DiagBoard()
     n = len(diag_board.FIELDS) + len(uds.REASONS) + 2 * len(uds.DTC_FAULTS)
     ctx = multiprocessing.get_context("fork")
-    go = ctx.Event()
+    go, enough = ctx.Event(), ctx.Event()
 
     def write() -> None:
         go.wait(5)
-        for k in range(1, 100_001):
-            board.publish([float(k)] * n)  # back to back, a few microseconds apart: far above the ECU's rate
+        k, end = 0, time.monotonic() + 10
+        # Back to back, a few microseconds apart (far above the ECU's rate), and on past the
+        # first 100,000 until the reader has seen three: on a loaded machine they can all
+        # land before the reader runs (one clean-clone CI run saw two).
+        while (k < 100_000 or not enough.is_set()) and time.monotonic() < end:
+            k += 1
+            board.publish([float(k)] * n)
             for _ in range(20):
                 pass
 
@@ -374,6 +379,8 @@ def test_a_reader_in_another_process_never_sees_a_half_written_snapshot() -> Non
                       *(float(c) for c, _ in body.records.values())}  # fmt: skip
             assert len(values) == 1, f"a torn snapshot: {body.values}"
             seen |= values
+            if len(seen) >= 3:
+                enough.set()
     finally:
         writer.join(10)
     assert len(seen) >= 3  # the reads overlapped the writes
