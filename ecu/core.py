@@ -184,11 +184,11 @@ class EcuCore:
         FALLBACK the driver's demand would hold it locked for the rest of the stop, since a
         wheel that does not turn never brings the edges back. Whatever the last request: a
         wheel that went dark just after the ECU's own release, taken for a drop-out, got the
-        driver's full demand for a period and locked. Nor is a wheel last read (or a car estimated)
-        below min_active_speed taken for a failed sensor when it goes dark: it is stopping,
-        and a 48-tooth wheel below 1 m/s gives an edge every 40 ms or more (a lockstep
-        envelope draw, the wheel read at 0.94 m/s and the car at 0.6 m/s, flagged a
-        drop-out 50 ms before the car stopped)."""
+        driver's full demand for a period and locked. Nor is a wheel last read (or a car
+        estimated) below min_active_speed taken for a failed sensor when it goes dark: it
+        is stopping, and a 48-tooth wheel below 1 m/s gives an edge every 40 ms or more (a
+        lockstep envelope draw, the wheel read at 0.94 m/s and the car at 0.6 m/s, flagged
+        a drop-out 50 ms before the car stopped)."""
         if st.dark:
             return st.dark < self._n_dark
         e = st.estimate

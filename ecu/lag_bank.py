@@ -39,8 +39,8 @@ class LagBankState(NamedTuple):
     """``states`` the candidates' reference-speed states (only the kept one once chosen),
     ``sse`` their sums of squared prediction errors [(rad/s)^2], ``n`` the periods since
     the first request, ``chosen`` the kept candidate (-1: the window is open) and ``best``
-    the one the estimate comes from (``chosen`` once kept); x1, x2, mu_p and kappa are that candidate's (the
-    trace and the controller's road estimate read them)."""
+    the one the estimate comes from (``chosen`` once kept); x1, x2, mu_p and kappa are
+    that candidate's (the trace and the controller's road estimate read them)."""
 
     states: tuple[ReferenceSpeedState, ...]
     sse: tuple[float, ...]

@@ -154,8 +154,8 @@ class RobustSmcParams:
     and after it at reach_late times q, at most that rate [-]; road_tau_s: the road
     estimate reaches the target and the equivalent control through this filter [s] (a
     brake slower than believed makes an application look like a force jump for a few
-    periods). The peak search (``search``,
-    with ``probe`` only; module doc): search_start_s after the start or a probe [s];
+    periods). The peak search (``search``, with ``probe`` only; module doc):
+    search_start_s after the start or a probe [s];
     search_step_s one step [s]; search_delta, search_first, search_first_high,
     search_first_again, search_gain, search_delta_max the step sizes in slip [-],
     search_steady the slip error's mean below which the steps may exceed search_delta [-],
