@@ -43,7 +43,8 @@ from leaving the brake off:
   on a road estimate below ``hold_below_mu`` (without the hold, below
   ``confirm_below_mu``). A release lasts at most ``max_release_s``, and, unless the wheel
   levels off at the speed estimate, at least ``late_s`` (a brake slower than believed
-  still holds it).
+  still holds it); a wheel below half the estimate does not end it (one coming up slowly
+  from deep slip past a low peak reads flat).
 * **a torque floor** outside releases, below what ice takes: the brake is never off for
   long while the car rolls.
 * **a low-speed hold** below ``hold_speed_radps`` on a road estimate below
@@ -56,7 +57,9 @@ from leaving the brake off:
   the approach from free rolling, and at ``reach_late`` times the law's rate after it (a
   slip that swings under a brake slower than believed falls short of the target too, and
   the believed delay's rate, up to the equilibrium torque again, turned that into a limit
-  cycle); and the road estimate through a ``road_tau_s`` filter.
+  cycle); past the target by more than phi the law runs at that later rate too
+  (``deep_late``: nearer the peak the wheel's slip dynamics lose their damping); and the
+  road estimate through a ``road_tau_s`` filter.
 * **a peak search of the slip target** (``search``): the table's target is right on
   Burckhardt's surfaces only, since a road's peak slip does not follow from its peak
   adhesion (the paper's curve on a 0.8 road peaks anywhere from 0.06 to 0.30 in the
@@ -147,14 +150,15 @@ class RobustSmcParams:
     tau_f_s, flat_s, rise_tol_radps, rise_tol_rel: the plateau test on the wheel speed, as
     ``ecu.reference_speed``'s (flat_s and the factor 6 longer than the observer's, so the
     observer has anchored when the brake comes back); min_release_s, max_release_s: the
-    bounds of a release [s]; late_s: a wheel that levels off below the speed estimate ends
-    the release only this far into it (a brake slower than believed holds the wheel flat
-    at its slip until it lets go) [s]; reach_boost: reach the target from short of it at
-    the rate the believed delay allows within search_start_s of the start or a release,
-    and after it at reach_late times q, at most that rate [-]; road_tau_s: the road
-    estimate reaches the target and the equivalent control through this filter [s] (a
-    brake slower than believed makes an application look like a force jump for a few
-    periods). The peak search (``search``, with ``probe`` only; module doc):
+    bounds of a release [s]; late_s: a wheel that levels off below the speed estimate, but
+    above half of it, ends the release only this far into it (a brake slower than believed
+    holds the wheel flat at its slip until it lets go) [s]; reach_boost: reach the target
+    from short of it at the rate the believed delay allows within search_start_s of the
+    start or a release, and after it at reach_late times q, at most that rate [-];
+    deep_late: past the target by more than phi the law's rate is that later rate, not q;
+    road_tau_s: the road estimate reaches the target and the equivalent control through
+    this filter [s] (a brake slower than believed makes an application look like a force
+    jump for a few periods). The peak search (``search``, with ``probe`` only; module doc):
     search_start_s after the start or a probe [s];
     search_step_s one step [s]; search_delta, search_first, search_first_high,
     search_first_again, search_gain, search_delta_max the step sizes in slip [-],
@@ -208,6 +212,7 @@ class RobustSmcParams:
     floor_probe_s: float = 0.3
     reach_boost: bool = True
     reach_late: float = 2.0  # 1: 2 locks beyond the tolerance in seed 15's envelope; 3: 2 in seed 14's
+    deep_late: bool = True
     confirm_below_mu: float = 0.4
     road_tau_s: float = 0.02
     search: bool = True
@@ -385,6 +390,7 @@ class RobustSmc:
         # that got grippier: reach_late times the law's rate, which the unknown delay bounds
         # (and at most q_reach, 0 without the boost: at 5 and 10 ms q_max_T bounds both).
         self.q_late = min(r.reach_late * q, self.q_reach)
+        self.q_deep = self.q_late - q if r.deep_late and self.q_late > q else 0.0
         self._a = T / (T + r.tau_f_s)
         self._n_settle = max(1, int(round(r.settle_s / T)))
         self._n_flat = max(1, int(round(r.flat_s / T)))
@@ -482,6 +488,11 @@ class RobustSmc:
             q_b = self.q_reach if st.n_ok < self._n_sstart else self.q_late
             boost = gain * q_b * (s - r.phi)
             brake += boost if boost < t_ff else (t_ff if t_ff > 0.0 else 0.0)
+        elif s < -r.phi and r.probe:
+            # Past the target by more than phi the law runs at q_late, not q: nearer the peak
+            # the wheel's own slip dynamics lose their damping (past it they are unstable),
+            # and the unknown delay bounds that rate the same on both sides.
+            brake += gain * self.q_deep * (s + r.phi)
         saturated = brake < 0.0 or brake > lim
         z = st.z
         if not ((brake > lim and s > 0.0) or (brake < 0.0 and s < 0.0)):
@@ -624,9 +635,13 @@ class RobustSmc:
         # wheel flat below the speed estimate may still be held by a brake slower than
         # believed: not before late_s (an envelope draw, dry with 17 ms of unknown lag: a
         # 15 ms release ended on the flat wheel, nothing anchored, and the speed estimate,
-        # 6 % high, drifted on to 12 % with the brake at its floor for 0.6 s).
+        # 6 % high, drifted on to 12 % with the brake at its floor for 0.6 s). Nor ever below
+        # half the speed estimate, where the observer does not anchor either: that is a wheel
+        # coming up slowly from deep slip past a low peak (the 0.06 curve holds 13 % of its
+        # peak at -0.9), which a tone wheel reads as flat, and the brake back on it locks it
+        # again (an envelope draw under the low-speed hold: cut four times, to half the peak).
         n_need = plateau_periods(self._n_flat, tol, self.model.b2N * mu * self.p.period_s, 6.0)
-        free = x2_f >= x1 - tol or n >= self._n_late
+        free = x2_f >= x1 - tol or (n >= self._n_late and x2_f >= 0.5 * x1)
         if (n > self._n_min and n_flat > n_need and free) or n > self._n_max:
             return None  # the brake comes back this period
         return RobustSmcState(st.z, n, 0, 0.0, x2_f, x2_top, n_flat, confirmed, st.mu_f, 0, 0.0, st.mu_c, t_f=st.t_f)

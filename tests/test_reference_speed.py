@@ -106,6 +106,20 @@ def test_a_release_outlasts_a_brake_slower_than_believed():
     assert _release_periods(ctl, 50.0, 50.0) < late / 2
 
 
+def test_a_release_is_not_ended_by_a_wheel_flat_below_half_the_estimate():
+    """Below half the speed estimate a flat wheel is one coming up slowly from deep slip past
+    a low peak (the 0.06 curve holds 13 % of its peak at -0.9; the observer does not anchor
+    there either): the release runs to max_release_s. Ended at late_s, the low-speed hold's
+    brake came back on a wheel at -0.8 slip, which locked again and cut the hold, four times
+    in an envelope draw (to half the road's peak force, tests/test_low_speed.py)."""
+    ctl = ecu_config(document("dry", ())).core.controller
+    assert isinstance(ctl, RobustSmc)
+    late = round(ctl.r.late_s / ctl.p.period_s)
+    longest = round(ctl.r.max_release_s / ctl.p.period_s)
+    assert _release_periods(ctl, 50.0, 20.0) >= longest
+    assert _release_periods(ctl, 50.0, 26.0) < late + 20  # above half: late_s as before
+
+
 @pytest.mark.parametrize("lambda_p", [0.06, 0.17, 0.30])
 def test_the_fit_finds_the_papers_peak_from_points_below_it(lambda_p):
     def mu(lam: float) -> float:
