@@ -24,14 +24,22 @@ def abs_bench(*args: str, **kw) -> subprocess.CompletedProcess[str]:
                           timeout=120, **kw)  # fmt: skip
 
 
+def _sigint_default() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow  # two bench runs: node start-up dominates
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_ctrl_c_to_the_process_group_of_abs_bench_run_keeps_the_results(tmp_path: Path, mode: str) -> None:
     out = tmp_path / "run"
-    # its own session and group, as a shell starts a foreground job; Ctrl-C goes to the whole group
+    # its own session and group, as a shell starts a foreground job; Ctrl-C goes to the whole group.
+    # A foreground job gets SIGINT's default action from its shell: a suite started in the
+    # background of a shell without job control inherits SIGINT ignored, and a run started
+    # with it ignored keeps ignoring it (Python's convention; `(nohup make test &)` failed here).
     proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--scenario", "paper-fig5", "--interface",
                              "remote", "--mode", mode, "--out", str(out)], cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_sigint_default)  # fmt: skip
     try:
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:  # until the plant has recorded some periods
